@@ -1,0 +1,81 @@
+"""The one ``aerohaptix`` command: subcommands per area.
+
+Every area owns a ``typer.Typer`` app; this module mounts them and turns errors
+into one clear line on stderr (exit 2 for bad input, 1 for a failure), never a
+traceback.  Set ``AEROHAPTIX_DEBUG=1`` to see the traceback anyway.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+import typer
+
+from aerohaptix import __version__
+from aerohaptix.layoutopt.cli import app as _layout_app
+from aerohaptix.sim.cli import app as _sim_app
+from aerohaptix.sim.demo import demo as _demo
+from aerohaptix.vest.cli import app as _vest_app
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="aerohaptix",
+    help="Vibrotactile collision feedback for UAV teleoperation: vest, MultiCBF, "
+    "simulation and layout optimisation.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.command("demo", help="Fly NA, FSC and VSC in three tunnels and write an HTML report.")(_demo)
+app.add_typer(_vest_app, name="vest", help="Drive the vest: scan, test, set, latency, sweep.")
+app.add_typer(_sim_app, name="sim", help="Simulated flights: scenes and single trials.")
+app.add_typer(_layout_app, name="layout", help="Perceptual data and actuator-layout optimisation.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"aerohaptix {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Show the version and exit."
+    ),
+) -> None:
+    """Vibrotactile collision feedback for UAV teleoperation."""
+
+
+def _fail(message: str, code: int) -> int:
+    if os.environ.get("AEROHAPTIX_DEBUG"):
+        raise
+    typer.echo(f"error: {message}", err=True)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return (and exit with) its exit code."""
+    command = typer.main.get_command(app)
+    try:
+        result = command.main(args=argv, prog_name="aerohaptix", standalone_mode=False)
+        code = result if isinstance(result, int) else 0
+    except click.exceptions.Exit as exc:
+        code = exc.exit_code
+    except click.exceptions.Abort:
+        code = _fail("aborted", 130)
+    except click.ClickException as exc:
+        exc.show()
+        code = exc.exit_code
+    except KeyboardInterrupt:
+        code = _fail("interrupted", 130)
+    except (ValueError, FileNotFoundError, IsADirectoryError) as exc:
+        code = _fail(str(exc) or type(exc).__name__, 2)
+    except (RuntimeError, OSError) as exc:
+        code = _fail(str(exc) or type(exc).__name__, 1)
+    if argv is None:
+        sys.exit(code)
+    return code
