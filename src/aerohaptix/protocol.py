@@ -148,7 +148,7 @@ class ChainCommand:
     start: bool
     duty: int = 0
     freq: int = 0
-    _wire: bytes = field(default=b"", init=False, repr=False, compare=False)
+    _chain_wire: bytes = field(default=b"", init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a = _check_int("address", self.address, 0, MAX_ADDRESS)
@@ -168,12 +168,12 @@ class ChainCommand:
             wire = bytes(((a << 1) | 1, 0x80 | (d << 3) | f))
         else:
             wire = bytes((a << 1,))
-        setattr_(self, "_wire", wire)
+        setattr_(self, "_chain_wire", wire)
 
     @property
     def wire(self) -> bytes:
         """The chain bytes of this command (1 byte for a stop, 2 for a start)."""
-        return self._wire
+        return self._chain_wire
 
 
 def encode_chain(commands: Iterable[ChainCommand]) -> bytes:
@@ -181,8 +181,10 @@ def encode_chain(commands: Iterable[ChainCommand]) -> bytes:
 
     Parity is added by the UART, not here; see :func:`parity_bit`.
     """
+    if not isinstance(commands, list | tuple):
+        commands = list(commands)
     try:
-        return b"".join([c._wire for c in commands])
+        return b"".join([c._chain_wire for c in commands])
     except AttributeError:
         for i, c in enumerate(commands):
             if not isinstance(c, ChainCommand):
@@ -209,7 +211,7 @@ def decode_chain(data: bytes) -> list[ChainCommand]:
                     f"data byte without a pending start at offset {i}: 0x{b:02x}"
                 )
             a = data[pending] >> 1
-            out.append(ChainCommand(a, True, (b >> 3) & 0x0F, b & 0x07))
+            out.append(_trusted_chain(a, True, (b >> 3) & 0x0F, b & 0x07))
             pending = -1
         else:
             if pending >= 0:
@@ -220,7 +222,7 @@ def decode_chain(data: bytes) -> list[ChainCommand]:
             if b & 1:
                 pending = i
             else:
-                out.append(ChainCommand(b >> 1, False))
+                out.append(_trusted_chain(b >> 1, False, 0, 0))
     if pending >= 0:
         raise ProtocolError(
             f"start at offset {pending} (0x{data[pending]:02x}) without its data byte "
@@ -257,7 +259,7 @@ class BleCommand:
     start: bool
     duty: int = 0
     freq: int = 0
-    _wire: bytes = field(default=b"", init=False, repr=False, compare=False)
+    _ble_wire: bytes = field(default=b"", init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         g = _check_int("chain", self.chain, 0, MAX_CHAIN)
@@ -271,18 +273,18 @@ class BleCommand:
         setattr_(self, "start", s)
         setattr_(self, "duty", d)
         setattr_(self, "freq", f)
-        setattr_(self, "_wire", bytes(((g << 2) | s, 0x40 | a, 0x80 | (d << 3) | f)))
+        setattr_(self, "_ble_wire", bytes(((g << 2) | s, 0x40 | a, 0x80 | (d << 3) | f)))
 
     @property
     def wire(self) -> bytes:
         """The 3 bytes of this command's BLE slot."""
-        return self._wire
+        return self._ble_wire
 
     def to_chain(self) -> ChainCommand:
         """The chain command the control unit makes of this slot."""
         if self.start:
-            return ChainCommand(self.address, True, self.duty, self.freq)
-        return ChainCommand(self.address, False)
+            return _trusted_chain(self.address, True, self.duty, self.freq)
+        return _trusted_chain(self.address, False, 0, 0)
 
 
 def encode_ble(commands: Sequence[BleCommand], per_write: int = BLE_PER_WRITE_DEFAULT) -> list[bytes]:
@@ -293,8 +295,10 @@ def encode_ble(commands: Sequence[BleCommand], per_write: int = BLE_PER_WRITE_DE
     """
     if type(per_write) is not int or not 1 <= per_write <= BLE_SLOTS:
         per_write = _check_int("per_write", per_write, 1, BLE_SLOTS)
+    if not isinstance(commands, list | tuple):
+        commands = list(commands)
     try:
-        wires = [c._wire for c in commands]
+        wires = [c._ble_wire for c in commands]
     except AttributeError:
         for i, c in enumerate(commands):
             if not isinstance(c, BleCommand):
@@ -336,7 +340,10 @@ def decode_ble(frame: bytes) -> list[BleCommand]:
             raise ProtocolError(
                 f"byte 3 of a slot must match 1DDDDFFF: offset {i + 2} is 0x{b3:02x}"
             )
-        out.append(BleCommand(b1 >> 2, b2 & 0x3F, bool(b1 & 1), (b3 >> 3) & 0x0F, b3 & 0x07))
+        out.append(
+            _trusted_ble(b1 >> 2, b2 & 0x3F, bool(b1 & 1), (b3 >> 3) & 0x0F, b3 & 0x07,
+                         frame[i : i + 3])
+        )
     return out
 
 
@@ -351,11 +358,36 @@ def ble_to_chain(commands: Iterable[BleCommand]) -> dict[int, bytes]:
         if not isinstance(c, BleCommand):
             raise ProtocolError(f"commands[{i}] must be a BleCommand, got {c!r}")
         if c.start:
-            chain_bytes = bytes(((c.address << 1) | 1, c._wire[2]))
+            chain_bytes = bytes(((c.address << 1) | 1, c._ble_wire[2]))
         else:
             chain_bytes = bytes((c.address << 1,))
         per_chain.setdefault(c.chain, []).append(chain_bytes)
     return {g: b"".join(parts) for g, parts in per_chain.items()}
+
+
+def _trusted_chain(a: int, s: bool, d: int, f: int) -> ChainCommand:
+    """A ChainCommand from fields already known to be in range (decoders)."""
+    c = object.__new__(ChainCommand)
+    set_ = object.__setattr__
+    set_(c, "address", a)
+    set_(c, "start", s)
+    set_(c, "duty", d)
+    set_(c, "freq", f)
+    set_(c, "_chain_wire", bytes(((a << 1) | 1, 0x80 | (d << 3) | f)) if s else bytes((a << 1,)))
+    return c
+
+
+def _trusted_ble(g: int, a: int, s: bool, d: int, f: int, wire: bytes) -> BleCommand:
+    """A BleCommand from fields already known to be in range (decoders)."""
+    c = object.__new__(BleCommand)
+    set_ = object.__setattr__
+    set_(c, "chain", g)
+    set_(c, "address", a)
+    set_(c, "start", s)
+    set_(c, "duty", d)
+    set_(c, "freq", f)
+    set_(c, "_ble_wire", wire)
+    return c
 
 
 # --------------------------------------------------------------------------- firmware
