@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import sys
 
-import click
 import typer
 
 from aerohaptix import __version__
@@ -58,24 +57,19 @@ def _fail(message: str, code: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return (and exit with) its exit code."""
-    command = typer.main.get_command(app)
+    """Run the command line and exit with its code (0 ok, 1 failure, 2 bad input)."""
     try:
-        result = command.main(args=argv, prog_name="aerohaptix", standalone_mode=False)
-        code = result if isinstance(result, int) else 0
-    except click.exceptions.Exit as exc:
-        code = exc.exit_code
-    except click.exceptions.Abort:
-        code = _fail("aborted", 130)
-    except click.ClickException as exc:
-        exc.show()
-        code = exc.exit_code
+        app(args=argv, prog_name="aerohaptix")  # standalone: ends in SystemExit
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except KeyboardInterrupt:
         code = _fail("interrupted", 130)
-    except (ValueError, FileNotFoundError, IsADirectoryError) as exc:
+    except (ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError) as exc:
         code = _fail(str(exc) or type(exc).__name__, 2)
     except (RuntimeError, OSError) as exc:
         code = _fail(str(exc) or type(exc).__name__, 1)
+    else:
+        code = 0
     if argv is None:
         sys.exit(code)
     return code
