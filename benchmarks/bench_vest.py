@@ -1,0 +1,124 @@
+"""Vest benchmarks: frame diff + encode speed, emulated chain latency, command order.
+
+Run: ``python benchmarks/bench_vest.py``. Prints markdown tables; every figure is
+a ratio against a baseline measured in the same run, with the absolute value.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from aerohaptix.protocol import BleCommand, encode_ble
+from aerohaptix.vest import Transport, Vest, VirtualTransport, VirtualVest, builtin_layout
+from aerohaptix.vest.latency import PAPER_CHAIN_S, chain_unit_latency, compare_orders
+
+
+class _Null(Transport):
+    """Accepts commands and does nothing: isolates the Vest's own work."""
+
+    name = "null"
+
+    def __init__(self) -> None:
+        self._open = False
+
+    def open(self) -> None:
+        self._open = True
+
+    def close(self) -> None:
+        self._open = False
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def send(self, commands: Sequence[BleCommand]) -> None:
+        pass
+
+
+def _best_us(fn, frames, repeat=5) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for f in frames:
+            fn(f)
+        best = min(best, (time.perf_counter() - t) / len(frames))
+    return best * 1e6
+
+
+def main() -> None:
+    layout = builtin_layout()
+    n = len(layout)
+    rng = np.random.default_rng(0)
+    full = [rng.integers(1, 16, n) for _ in range(2000)]  # every actuator changes
+    sparse = []  # MultiCBF-like: two actuators on, moving around
+    for _ in range(2000):
+        lv = np.zeros(n, np.int64)
+        lv[rng.choice(n, 2, replace=False)] = rng.integers(1, 16, 2)
+        sparse.append(lv)
+
+    acts = layout.actuators
+
+    def naive(levels):  # the straightforward loop: build and encode every actuator, every frame
+        cmds = []
+        for a, lv in zip(acts, levels.tolist(), strict=True):
+            if lv:
+                cmds.append(BleCommand(a.chain, a.address, True, lv, 2))
+            else:
+                cmds.append(BleCommand(a.chain, a.address, False))
+        return encode_ble(cmds)
+
+    vest = Vest(layout, _Null(), keepalive_hz=0, install_signal_handlers=False)
+    vest.open()
+
+    def vest_set(levels):
+        return encode_ble(vest.set(levels))
+
+    rows = []
+    for label, frames in (("full 32-actuator frame", full), ("sparse frame (2 on)", sparse)):
+        base = _best_us(naive, frames)
+        ours = _best_us(vest_set, frames)
+        rows.append((label, ours, base))
+    only_set = _best_us(vest.set, full)
+    vest.close()
+
+    emu = Vest(layout, VirtualTransport(VirtualVest.from_layout(layout), clock=lambda: 0.0),
+               keepalive_hz=0, install_signal_handlers=False)
+    emu.open()
+    with_emulator = _best_us(emu.set, full[:300], repeat=3)
+    emu.close()
+
+    print("## Vest.set: diff + encode per frame\n")
+    print("| frame | Vest.set + encode_ble (us) | naive loop (us) | ratio |")
+    print("|---|---:|---:|---:|")
+    for label, ours, base in rows:
+        print(f"| {label} | {ours:.1f} | {base:.1f} | {ours / base:.3f} |")
+    print(f"\nVest.set alone (full frame, commands only): {only_set:.1f} us; "
+          f"with the emulator as transport: {with_emulator:.1f} us per full frame.\n")
+
+    lat20 = chain_unit_latency(19)
+    lat20_stop = chain_unit_latency(19, start=False)
+    print("## Emulated chain latency, 20th unit\n")
+    print("| command | emulated (ms) | paper (ms) | ratio |")
+    print("|---|---:|---:|---:|")
+    print(f"| start (2 bytes) | {lat20 * 1e3:.3f} | {PAPER_CHAIN_S * 1e3:.3f} | {lat20 / PAPER_CHAIN_S:.3f} |")
+    print(f"| stop (1 byte) | {lat20_stop * 1e3:.3f} | {PAPER_CHAIN_S * 1e3:.3f} | "
+          f"{lat20_stop / PAPER_CHAIN_S:.3f} |")
+
+    cmp = compare_orders(layout)
+    cmp20 = compare_orders(layout, per_write=20)
+    print("\n## Full 32-actuator update over 4 chains: worst-unit latency\n")
+    print("| per write | part | farthest-first (ms) | naive (ms) | ratio |")
+    print("|---:|---|---:|---:|---:|")
+    for pw, c in ((10, cmp), (20, cmp20)):
+        o, nv = c.optimised, c.naive
+        print(f"| {pw} | send -> unit (BLE included) | {o.worst_s * 1e3:.3f} | {nv.worst_s * 1e3:.3f} | "
+              f"{o.worst_s / nv.worst_s:.3f} |")
+        print(f"| {pw} | chain part (write arrival -> unit) | {o.worst_wire_s * 1e3:.3f} | "
+              f"{nv.worst_wire_s * 1e3:.3f} | {o.worst_wire_s / nv.worst_wire_s:.3f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,348 @@
+"""Latency of the vest, measured on the emulator (not from constants).
+
+Every figure here comes from running commands through
+:class:`~aerohaptix.vest.transports.VirtualVest` (and
+:class:`~aerohaptix.vest.transports.VirtualTransport` where Bluetooth is part of
+the path) and reading when each unit acted:
+
+* :func:`chain_unit_latency` / :func:`unit_latencies`: wire latency of a single
+  change, from the control unit to the unit;
+* :func:`full_update_latency` / :func:`compare_orders`: an update of every
+  actuator of a layout at once, per actuator, per chain and worst, for the
+  naive (layout) order and the farthest-first order;
+* :func:`latency_budget`: the paper's end-to-end budget (5 ms input, 1 ms
+  processing, 14 ms Bluetooth, 2.5 ms for a 20-unit chain; under 45 ms end to
+  end and under 20 ms on the chain) next to the emulated figures.
+
+Pure functions returning frozen dataclasses; the command line prints them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from aerohaptix.protocol import (
+    BLE_PER_WRITE_DEFAULT,
+    BleCommand,
+    encode_ble,
+    firmware_profile,
+)
+from aerohaptix.vest.layout import Layout
+from aerohaptix.vest.transports.virtual import (
+    BLE_LATENCY_S,
+    HOP_PROCESSING_S,
+    VirtualTransport,
+    VirtualVest,
+)
+from aerohaptix.vest.vest import ORDERS, order_commands
+
+__all__ = [
+    "CHAIN_LIMIT_S",
+    "END_TO_END_LIMIT_S",
+    "PAPER_BLE_S",
+    "PAPER_CHAIN_S",
+    "PAPER_INPUT_S",
+    "PAPER_PROCESSING_S",
+    "BudgetRow",
+    "LatencyBudget",
+    "OrderComparison",
+    "UnitLatency",
+    "UpdateLatency",
+    "chain_unit_latency",
+    "compare_orders",
+    "full_update_latency",
+    "latency_budget",
+    "unit_latencies",
+]
+
+PAPER_INPUT_S = 0.005
+"""Controller input latency the paper measured."""
+PAPER_PROCESSING_S = 0.001
+"""System processing latency the paper measured."""
+PAPER_BLE_S = 0.014
+"""Bluetooth latency the paper measured."""
+PAPER_CHAIN_S = 0.0025
+"""Chain latency the paper measured for 20 units (125 us per hop)."""
+END_TO_END_LIMIT_S = 0.045
+"""Requirement R3: end to end under 45 ms (visual-haptic asynchrony)."""
+CHAIN_LIMIT_S = 0.020
+"""Requirement R3: chain under 20 ms."""
+
+
+@dataclass(frozen=True)
+class UnitLatency:
+    """Wire latency of one unit for a single change (control unit -> unit acting)."""
+
+    chain: int
+    address: int
+    start_s: float
+    stop_s: float
+    actuator_id: int | None = None
+
+
+@dataclass(frozen=True)
+class UpdateLatency:
+    """An update of every actuator of a layout sent at once (t = 0 at the send).
+
+    ``per_actuator_s``: send -> unit acting, Bluetooth included, layout order;
+    ``wire_s``: from the arrival of the actuator's BLE write at the control unit;
+    ``per_chain_s``/``per_chain_wire_s``: the worst of each chain.
+    """
+
+    order: str
+    writes: int
+    per_actuator_s: tuple[float, ...]
+    wire_s: tuple[float, ...]
+    per_chain_s: dict[int, float] = field(default_factory=dict)
+    per_chain_wire_s: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def worst_s(self) -> float:
+        """The slowest actuator, send -> acting."""
+        return max(self.per_actuator_s)
+
+    @property
+    def mean_s(self) -> float:
+        """Mean over actuators, send -> acting."""
+        return sum(self.per_actuator_s) / len(self.per_actuator_s)
+
+    @property
+    def spread_s(self) -> float:
+        """Time between the first and the last actuator acting."""
+        return max(self.per_actuator_s) - min(self.per_actuator_s)
+
+    @property
+    def worst_wire_s(self) -> float:
+        """The slowest chain part (write arrival -> acting)."""
+        return max(self.wire_s)
+
+
+@dataclass(frozen=True)
+class OrderComparison:
+    """The same full update in naive and farthest-first order."""
+
+    naive: UpdateLatency
+    optimised: UpdateLatency
+
+    @property
+    def improvement_s(self) -> float:
+        """How much earlier the slowest actuator acts with farthest-first order."""
+        return self.naive.worst_s - self.optimised.worst_s
+
+
+@dataclass(frozen=True)
+class BudgetRow:
+    """One stage of the end-to-end budget.
+
+    ``value_s`` is what this project uses (emulated where ``source`` says so);
+    ``paper_s`` what the paper measured (``None`` if it has no such figure).
+    """
+
+    stage: str
+    value_s: float
+    paper_s: float | None
+    source: str
+
+
+@dataclass(frozen=True)
+class LatencyBudget:
+    """End-to-end budget against requirement R3."""
+
+    rows: tuple[BudgetRow, ...]
+    total_s: float
+    chain_s: float
+    full_update: UpdateLatency | None = None
+    full_update_total_s: float | None = None
+    paper_total_s: float = PAPER_INPUT_S + PAPER_PROCESSING_S + PAPER_BLE_S + PAPER_CHAIN_S
+    limit_s: float = END_TO_END_LIMIT_S
+    chain_limit_s: float = CHAIN_LIMIT_S
+
+    @property
+    def within_limit(self) -> bool:
+        """Whether the end-to-end total (and the full update, if any) is under 45 ms."""
+        ok = self.total_s < self.limit_s
+        if self.full_update_total_s is not None:
+            ok = ok and self.full_update_total_s < self.limit_s
+        return ok
+
+    @property
+    def chain_within_limit(self) -> bool:
+        """Whether the chain part (and a full update's chain part, if any) is under 20 ms."""
+        ok = self.chain_s < self.chain_limit_s
+        if self.full_update is not None:
+            ok = ok and self.full_update.worst_wire_s < self.chain_limit_s
+        return ok
+
+
+# --------------------------------------------------------------------------- single changes
+
+
+def chain_unit_latency(
+    address: int,
+    *,
+    start: bool = True,
+    hop_processing_s: float = HOP_PROCESSING_S,
+    firmware: str = "v1",
+) -> float:
+    """Emulated wire latency of one command to unit ``address`` on an idle chain.
+
+    From the moment the control unit begins to write the command until the unit
+    acts: ``address + 1`` hops for a stop, one more byte time for a start (its
+    data byte). The paper's 20th unit is ``address=19``.
+    """
+    vest = VirtualVest({0: address + 1}, firmware=firmware, hop_processing_s=hop_processing_s)
+    cmd = BleCommand(0, address, start, 1 if start else 0, 0)
+    report = vest.receive_ble(encode_ble([cmd])[0], 0.0)
+    applied = report.commands[0].applied_at
+    if applied is None:  # cannot happen without faults
+        raise RuntimeError(f"unit {address} never acted on {cmd}")
+    return applied
+
+
+def unit_latencies(
+    layout: Layout,
+    *,
+    hop_processing_s: float = HOP_PROCESSING_S,
+) -> tuple[UnitLatency, ...]:
+    """Single-change wire latency (start and stop) of every actuator of ``layout``."""
+    out = []
+    for a in layout.actuators:
+        out.append(
+            UnitLatency(
+                chain=a.chain,
+                address=a.address,
+                start_s=chain_unit_latency(
+                    a.address, start=True, hop_processing_s=hop_processing_s,
+                    firmware=layout.firmware,
+                ),
+                stop_s=chain_unit_latency(
+                    a.address, start=False, hop_processing_s=hop_processing_s,
+                    firmware=layout.firmware,
+                ),
+                actuator_id=a.id,
+            )
+        )
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- full updates
+
+
+def full_update_latency(
+    layout: Layout,
+    *,
+    order: str = "farthest-first",
+    level: int = 8,
+    freq: int = 2,
+    per_write: int = BLE_PER_WRITE_DEFAULT,
+    ble_latency_s: float = BLE_LATENCY_S,
+    ble_write_interval_s: float | None = None,
+    hop_processing_s: float = HOP_PROCESSING_S,
+    levels: Sequence[int] | None = None,
+) -> UpdateLatency:
+    """Emulate switching every actuator of ``layout`` on at once (from an idle vest).
+
+    ``levels`` (layout order) overrides the single ``level``; actuators at 0 are
+    sent a stop. The commands go out in ``order`` ("farthest-first" or
+    "naive") through a virtual Bluetooth link (``ble_latency_s`` per write,
+    writes serialised ``ble_write_interval_s`` apart, ``per_write`` commands
+    each).
+    """
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
+    vals = [level] * len(layout) if levels is None else list(levels)
+    if len(vals) != len(layout):
+        raise ValueError(f"levels must have {len(layout)} values, got {len(vals)}")
+    cmds = [
+        BleCommand(a.chain, a.address, True, lv, freq) if lv else BleCommand(a.chain, a.address, False)
+        for a, lv in zip(layout.actuators, vals, strict=True)
+    ]
+    vest = VirtualVest.from_layout(layout, hop_processing_s=hop_processing_s)
+    transport = VirtualTransport(
+        vest,
+        ble_latency_s=ble_latency_s,
+        ble_write_interval_s=ble_write_interval_s,
+        per_write=per_write,
+        clock=lambda: 0.0,
+    )
+    transport.open()
+    report = transport.send(order_commands(cmds, order))
+    transport.close()
+    by_place = {(c.chain, c.command.address): c for c in report.commands if c.command is not None}
+    total, wire = [], []
+    per_chain: dict[int, float] = {}
+    per_chain_wire: dict[int, float] = {}
+    for a in layout.actuators:
+        c = by_place[(a.chain, a.address)]
+        applied = c.applied_at
+        if applied is None:  # cannot happen without faults
+            raise RuntimeError(f"actuator {a.id} never acted")
+        t, w = applied - report.t, applied - c.received_at
+        total.append(t)
+        wire.append(w)
+        per_chain[a.chain] = max(per_chain.get(a.chain, 0.0), t)
+        per_chain_wire[a.chain] = max(per_chain_wire.get(a.chain, 0.0), w)
+    writes = -(-len(cmds) // per_write)
+    return UpdateLatency(order, writes, tuple(total), tuple(wire), per_chain, per_chain_wire)
+
+
+def compare_orders(layout: Layout, **options: object) -> OrderComparison:
+    """:func:`full_update_latency` in naive and farthest-first order."""
+    return OrderComparison(
+        naive=full_update_latency(layout, order="naive", **options),  # type: ignore[arg-type]
+        optimised=full_update_latency(layout, order="farthest-first", **options),  # type: ignore[arg-type]
+    )
+
+
+# --------------------------------------------------------------------------- budget
+
+
+def latency_budget(
+    layout: Layout | None = None,
+    *,
+    firmware: str | None = None,
+    input_s: float = PAPER_INPUT_S,
+    processing_s: float = PAPER_PROCESSING_S,
+    ble_latency_s: float = BLE_LATENCY_S,
+    hop_processing_s: float = HOP_PROCESSING_S,
+    units: int | None = None,
+) -> LatencyBudget:
+    """The paper's end-to-end budget with the chain part emulated.
+
+    The chain row is the emulated latency of the last unit of a full chain
+    (``units``, default the firmware's ``max_units_per_chain``: 20, the paper's
+    figure). Input and processing are the paper's measurements (nothing here
+    can emulate a gamepad); Bluetooth is the virtual link's latency. With a
+    ``layout``, a second total covers a full update of all its actuators
+    through the virtual link, in farthest-first order.
+    """
+    fw_name = firmware or (layout.firmware if layout is not None else "v1")
+    profile = firmware_profile(fw_name)
+    n = profile.max_units_per_chain if units is None else int(units)
+    if not 1 <= n <= 64:
+        raise ValueError(f"units must be in 1..64, got {units!r}")
+    chain_s = chain_unit_latency(n - 1, hop_processing_s=hop_processing_s, firmware=fw_name)
+    rows = [
+        BudgetRow("controller input", input_s, PAPER_INPUT_S, "paper (not emulated)"),
+        BudgetRow("processing", processing_s, PAPER_PROCESSING_S, "paper (not emulated)"),
+        BudgetRow("Bluetooth LE write", ble_latency_s, PAPER_BLE_S, "virtual link setting"),
+        BudgetRow(f"chain, unit {n} of {n} (start)", chain_s, PAPER_CHAIN_S, "emulated"),
+    ]
+    total = input_s + processing_s + ble_latency_s + chain_s
+    full = None
+    full_total = None
+    if layout is not None:
+        full = full_update_latency(
+            layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s
+        )
+        rows.append(
+            BudgetRow(
+                f"full update of {len(layout)} actuators ({full.writes} writes, farthest-first)",
+                full.worst_s,
+                None,
+                "emulated (Bluetooth included)",
+            )
+        )
+        full_total = input_s + processing_s + full.worst_s
+    return LatencyBudget(tuple(rows), total, chain_s, full, full_total)

@@ -1,0 +1,672 @@
+"""A virtual vest: an event-driven emulator of the control unit and its chains.
+
+The emulator follows the unit firmware's five rules byte for byte (see
+``docs/vest.md``):
+
+1. a byte with wrong (even) parity is dropped silently;
+2. an address byte with address != 0 clears a pending start and is sent on with
+   the address decreased by one (parity recomputed);
+3. an address byte with address 0 is for this unit: stop switches the motor off
+   (and clears a pending start), start arms the unit;
+4. a data byte reaching a unit that is not armed is sent on unchanged;
+5. a data byte reaching an armed unit sets duty and frequency, runs the motor
+   and disarms.
+
+Timing: each chain is its own 115200-baud 8E1 UART line (11 bit-times,
+:data:`~aerohaptix.protocol.BYTE_TIME_S` per byte), all chains in parallel. The
+control unit queues each chain's bytes behind what is still on that line. A unit
+acts on (and forwards) a byte only once it has received it whole, plus a
+per-hop processing delay :data:`HOP_PROCESSING_S`. Time is simulated: nothing
+sleeps, the caller says when bytes arrive.
+
+Two engines compute the same thing. The byte-level engine walks every byte
+through every hop (with fault injection: parity errors, lost bytes, or an
+arbitrary corrupting callable). When there are no faults and no unit of the
+chain is armed, a well-formed command's outcome is known in closed form (only
+its target unit acts, at a time given by its address), so the emulator uses
+that fast path; the tests check that both engines agree.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from aerohaptix.protocol import (
+    BLE_PER_WRITE_DEFAULT,
+    BLE_SLOT_SIZE,
+    BYTE_TIME_S,
+    MAX_ADDRESS,
+    MAX_CHAIN,
+    BleCommand,
+    ChainCommand,
+    FirmwareProfile,
+    encode_ble,
+    firmware_profile,
+)
+from aerohaptix.vest.transports.base import Transport, TransportError
+
+if TYPE_CHECKING:
+    from aerohaptix.vest.layout import Layout
+
+__all__ = [
+    "BLE_LATENCY_S",
+    "HOP_PROCESSING_S",
+    "CommandReport",
+    "EmulatorReport",
+    "UnitEvent",
+    "UnitState",
+    "VirtualTransport",
+    "VirtualVest",
+    "wire_symbol",
+]
+
+HOP_PROCESSING_S = 29.5e-6
+"""Per-hop processing delay of a unit, calibrated so that one hop (one byte time,
+95.5 us, plus this) is the 125 us per hop the paper measured (2.5 ms for 20 units)."""
+
+BLE_LATENCY_S = 0.014
+"""Bluetooth LE latency from the host's write to the control unit (the paper's
+measured 14 ms)."""
+
+_PARITY = bytes(bin(b).count("1") & 1 for b in range(256))
+
+
+def wire_symbol(byte: int, *, parity_ok: bool = True) -> int:
+    """The 9-bit symbol of ``byte`` on the wire: data bits plus the parity bit at bit 8.
+
+    This is what a corrupting callable given to :class:`VirtualVest` receives and
+    returns; ``parity_ok=False`` gives the symbol with a wrong parity bit.
+    """
+    p = _PARITY[byte & 0xFF] ^ (0 if parity_ok else 1)
+    return (byte & 0xFF) | (p << 8)
+
+
+class UnitState(NamedTuple):
+    """What one vibration unit is doing: the motor, its duty and frequency, armed."""
+
+    running: bool
+    duty: int
+    freq: int
+    armed: bool
+
+
+class UnitEvent(NamedTuple):
+    """A unit acted on a byte at ``time``.
+
+    ``kind``: ``"arm"`` (a start addressed to it), ``"run"`` (its data byte:
+    duty and frequency applied), ``"stop"`` (a stop addressed to it) or
+    ``"clear"`` (an armed unit forgot its pending start because an address byte
+    for a farther unit passed). ``state`` is the unit's state after the act.
+    """
+
+    chain: int
+    address: int
+    time: float
+    state: UnitState
+    kind: str
+
+
+@dataclass(frozen=True, slots=True)
+class CommandReport:
+    """What became of one command (or, for raw chain input, one group of bytes).
+
+    ``command`` is the BLE command, the chain command parsed from raw bytes, or
+    ``None`` for bytes that do not form a command. ``received_at``: when the
+    control unit got it; ``sent_at``: when its first byte started on the line.
+    """
+
+    chain: int
+    command: BleCommand | ChainCommand | None
+    data: bytes
+    received_at: float
+    sent_at: float
+    events: tuple[UnitEvent, ...]
+
+    @property
+    def applied_at(self) -> float | None:
+        """When the target unit carried the command out (``None`` if it never did)."""
+        t = None
+        for e in self.events:
+            if e.kind in ("run", "stop"):
+                t = e.time if t is None or e.time > t else t
+        return t
+
+
+@dataclass(frozen=True, slots=True)
+class EmulatorReport:
+    """The result of one input to the emulator (or one transport send).
+
+    ``t``: when the input was handed over; ``rejected``: why the control unit
+    ignored the input (``None`` if it did not); ``dropped_bytes``: bytes lost or
+    dropped for parity on the chains.
+    """
+
+    t: float
+    commands: tuple[CommandReport, ...]
+    rejected: str | None = None
+    dropped_bytes: int = 0
+
+    @property
+    def events(self) -> list[UnitEvent]:
+        """Every unit event of this input, in time order."""
+        out = [e for c in self.commands for e in c.events]
+        out.sort(key=lambda e: e.time)
+        return out
+
+    @property
+    def finished_at(self) -> float | None:
+        """Time of the last unit event (``None`` if no unit acted)."""
+        times = [e.time for c in self.commands for e in c.events]
+        return max(times) if times else None
+
+    def latencies(self) -> list[float | None]:
+        """Per command: time from :attr:`t` until its target unit carried it out."""
+        return [None if (a := c.applied_at) is None else a - self.t for c in self.commands]
+
+    @staticmethod
+    def merge(t: float, reports: Iterable[EmulatorReport]) -> EmulatorReport:
+        """One report for several inputs handed over from time ``t`` on."""
+        reports = list(reports)
+        rejected = "; ".join(r.rejected for r in reports if r.rejected) or None
+        return EmulatorReport(
+            t=t,
+            commands=tuple(c for r in reports for c in r.commands),
+            rejected=rejected,
+            dropped_bytes=sum(r.dropped_bytes for r in reports),
+        )
+
+
+Corruptor = Callable[[int, int, int], "int | None"]
+"""``corrupt(chain, hop, symbol) -> symbol | None``: called for every byte about to be
+received by unit ``hop``; return the (possibly altered) 9-bit symbol, or ``None`` to
+lose the byte."""
+
+
+class _Chain:
+    """One UART line and its units, as parallel lists (fast to update)."""
+
+    __slots__ = ("armed", "armed_count", "duty", "freq", "line_busy", "n", "running", "tx_busy")
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.running = [False] * n
+        self.duty = [0] * n
+        self.freq = [0] * n
+        self.armed = [False] * n
+        self.armed_count = 0
+        self.tx_busy = [0.0] * n
+        self.line_busy = 0.0
+
+    def state(self, k: int) -> UnitState:
+        return UnitState(self.running[k], self.duty[k], self.freq[k], self.armed[k])
+
+
+class VirtualVest:
+    """The control unit and its chains of vibration units, emulated.
+
+    ``units_per_chain``: an int (the same number on every chain in ``chains``),
+    a sequence (units of chain 0, 1, ...) or a mapping chain -> units. Chains not
+    listed have no units: bytes sent there are lost, as on an empty connector.
+    Build one from a vest description with :meth:`from_layout`.
+
+    Faults (all seeded by ``seed``, an int or a numpy ``Generator``):
+    ``parity_error_rate`` and ``loss_rate`` are per byte and per hop;
+    ``corrupt`` is an explicit ``corrupt(chain, hop, symbol)`` callable (see
+    :data:`Corruptor`), applied before the random faults.
+    """
+
+    def __init__(
+        self,
+        units_per_chain: int | Sequence[int] | Mapping[int, int] = 20,
+        *,
+        chains: Iterable[int] | None = None,
+        firmware: str | FirmwareProfile = "v1",
+        hop_processing_s: float = HOP_PROCESSING_S,
+        parity_error_rate: float = 0.0,
+        loss_rate: float = 0.0,
+        corrupt: Corruptor | None = None,
+        seed: int | np.random.Generator | None = None,
+        byte_level: bool = False,
+    ) -> None:
+        self.firmware = (
+            firmware if isinstance(firmware, FirmwareProfile) else firmware_profile(firmware)
+        )
+        if isinstance(units_per_chain, Mapping):
+            counts = dict(units_per_chain)
+            if chains is not None:
+                raise ValueError("chains= is only for an int units_per_chain")
+        elif isinstance(units_per_chain, int | np.integer):
+            ids = range(self.firmware.max_chains) if chains is None else chains
+            counts = {int(c): int(units_per_chain) for c in ids}
+        else:
+            if chains is not None:
+                raise ValueError("chains= is only for an int units_per_chain")
+            counts = dict(enumerate(int(n) for n in units_per_chain))
+        self._chains: dict[int, _Chain] = {}
+        for c, n in counts.items():
+            if isinstance(c, bool) or not isinstance(c, int | np.integer) or not 0 <= c <= MAX_CHAIN:
+                raise ValueError(f"chain must be an integer in 0..{MAX_CHAIN}, got {c!r}")
+            if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= n <= MAX_ADDRESS + 1:
+                raise ValueError(
+                    f"units on chain {c} must be an integer in 0..{MAX_ADDRESS + 1}, got {n!r}"
+                )
+            self._chains[int(c)] = _Chain(int(n))
+        for name, rate in (("parity_error_rate", parity_error_rate), ("loss_rate", loss_rate)):
+            if not 0.0 <= float(rate) <= 1.0:
+                raise ValueError(f"{name} must be in 0..1, got {rate!r}")
+        if not 0.0 <= float(hop_processing_s) < 1.0:
+            raise ValueError(f"hop_processing_s must be in 0..1 s, got {hop_processing_s!r}")
+        self.hop_processing_s = float(hop_processing_s)
+        self.parity_error_rate = float(parity_error_rate)
+        self.loss_rate = float(loss_rate)
+        self.corrupt = corrupt
+        self.byte_level = bool(byte_level)
+        if isinstance(seed, np.random.Generator):
+            self._rand: Callable[[], float] = seed.random
+        else:
+            self._rand = random.Random(seed).random
+        self._line_busy: dict[int, float] = {}
+        self.now = 0.0
+        """The latest input time seen; inputs may not go back before it."""
+        self._lock = threading.RLock()  # re-entrant: a signal handler may send mid-send
+
+    # ------------------------------------------------------------------ building
+
+    @classmethod
+    def from_layout(cls, layout: Layout, **options: Any) -> VirtualVest:
+        """An emulator with the chains a layout uses: units = max address + 1 per chain.
+
+        Start-up units (e.g. power converters) count. The firmware defaults to the
+        layout's; ``options`` go to the constructor.
+        """
+        counts: dict[int, int] = {}
+        for a in layout.actuators:
+            counts[a.chain] = max(counts.get(a.chain, 0), a.address + 1)
+        for s in getattr(layout, "startup", ()) or ():
+            c, addr = _startup_field(s, "chain"), _startup_field(s, "address")
+            counts[c] = max(counts.get(c, 0), addr + 1)
+        options.setdefault("firmware", getattr(layout, "firmware", "v1") or "v1")
+        return cls(counts, **options)
+
+    # ------------------------------------------------------------------ inspection
+
+    @property
+    def chains(self) -> dict[int, int]:
+        """Units per chain, by chain id."""
+        return {c: ch.n for c, ch in self._chains.items()}
+
+    @property
+    def faults(self) -> bool:
+        """Whether any fault injection is active."""
+        return self.corrupt is not None or self.parity_error_rate > 0 or self.loss_rate > 0
+
+    def unit(self, chain: int, address: int) -> UnitState:
+        """The state of unit ``address`` on ``chain`` (after every byte sent so far)."""
+        ch = self._chains.get(chain)
+        if ch is None:
+            raise ValueError(f"chain {chain!r} has no units (chains: {sorted(self._chains)})")
+        if not isinstance(address, int | np.integer) or not 0 <= address < ch.n:
+            raise ValueError(f"address must be in 0..{ch.n - 1} on chain {chain}, got {address!r}")
+        return ch.state(int(address))
+
+    def snapshot(self) -> dict[tuple[int, int], UnitState]:
+        """Every unit's state, keyed by (chain, address)."""
+        return {(c, k): ch.state(k) for c, ch in self._chains.items() for k in range(ch.n)}
+
+    def running(self) -> dict[tuple[int, int], UnitState]:
+        """The units whose motor is on, keyed by (chain, address)."""
+        return {
+            (c, k): ch.state(k)
+            for c, ch in self._chains.items()
+            for k in range(ch.n)
+            if ch.running[k]
+        }
+
+    def reset(self) -> None:
+        """Power-cycle: every unit stopped and disarmed, lines idle, clock kept."""
+        with self._lock:
+            for c, ch in list(self._chains.items()):
+                self._chains[c] = _Chain(ch.n)
+            self._line_busy.clear()
+
+    # ------------------------------------------------------------------ inputs
+
+    def receive_ble(self, frame: bytes, t: float | None = None) -> EmulatorReport:
+        """The control unit receives one BLE write at time ``t`` (default: :attr:`now`).
+
+        As the firmware does: a length that is not a multiple of 3 rejects the
+        whole write (nothing is sent; ``report.rejected`` says why), a slot whose
+        first byte is 0xFF is skipped, and every other slot's fields are taken by
+        bit masks (``00GGGG0M 01AAAAAA 1DDDDFFF``) and queued on its chain.
+        """
+        data = bytes(frame)
+        with self._lock:
+            t = self._advance(t)
+            if len(data) % BLE_SLOT_SIZE:
+                return EmulatorReport(
+                    t, (), rejected=f"length {len(data)} is not a multiple of 3"
+                )
+            reports: list[CommandReport] = []
+            dropped = 0
+            for i in range(0, len(data), BLE_SLOT_SIZE):
+                b1 = data[i]
+                if b1 == 0xFF:
+                    continue
+                b2, b3 = data[i + 1], data[i + 2]
+                chain = (b1 >> 2) & 0x0F
+                address = b2 & 0x3F
+                start = bool(b1 & 1)
+                cmd = _ble_command(chain, address, start, (b3 >> 3) & 0x0F, b3 & 0x07)
+                wire = bytes(((address << 1) | 1, 0x80 | (b3 & 0x7F))) if start else bytes(
+                    (address << 1,)
+                )
+                rep, d = self._send_command(chain, cmd, wire, t)
+                reports.append(rep)
+                dropped += d
+            return EmulatorReport(t, tuple(reports), None, dropped)
+
+    def receive_chain(
+        self, chain: int, data: bytes | Sequence[int], t: float | None = None
+    ) -> EmulatorReport:
+        """Raw bytes put on ``chain``'s line at time ``t`` (e.g. from a serial adapter).
+
+        Any bytes are accepted (the units cope with anything); the report groups
+        them into commands where they form one (a start's address byte with the
+        data byte after it, or a stop), else into single-byte items.
+        """
+        if isinstance(chain, bool) or not isinstance(chain, int | np.integer) or not 0 <= chain <= MAX_CHAIN:
+            raise ValueError(f"chain must be an integer in 0..{MAX_CHAIN}, got {chain!r}")
+        raw = bytes(data)
+        with self._lock:
+            t = self._advance(t)
+            reports: list[CommandReport] = []
+            dropped = 0
+            for cmd, part in _group_chain_bytes(raw):
+                rep, d = self._send_bytes(int(chain), cmd, part, t)
+                reports.append(rep)
+                dropped += d
+            return EmulatorReport(t, tuple(reports), None, dropped)
+
+    def _advance(self, t: float | None) -> float:
+        if t is None:
+            return self.now
+        t = float(t)
+        if t < self.now - 1e-12:
+            raise ValueError(f"time went backwards: t={t!r} is before the last input {self.now!r}")
+        self.now = max(self.now, t)
+        return t
+
+    # ------------------------------------------------------------------ engines
+
+    def _send_command(
+        self, chain: int, cmd: BleCommand, wire: bytes, t: float
+    ) -> tuple[CommandReport, int]:
+        ch = self._chains.get(chain)
+        if ch is None or self.byte_level or ch.armed_count or self.faults:
+            return self._send_bytes(chain, cmd, wire, t)
+        # Fast path: no faults, nobody armed, a well-formed command. Only the
+        # target unit acts; the address byte is whole at unit k after
+        # (k + 1) byte times plus k processing delays, and acted on after one
+        # more processing delay.
+        B = BYTE_TIME_S
+        busy = self._line_busy.get(chain, 0.0)
+        s = t if t > busy else busy
+        self._line_busy[chain] = s + B * len(wire)
+        a = cmd.address
+        events: tuple[UnitEvent, ...] = ()
+        if a < ch.n:
+            t_addr = _act_time(s, 0, a, self.hop_processing_s)
+            if cmd.start:
+                armed_state = UnitState(ch.running[a], ch.duty[a], ch.freq[a], True)
+                ch.running[a] = True
+                ch.duty[a] = cmd.duty
+                ch.freq[a] = cmd.freq
+                t_data = _act_time(s, 1, a, self.hop_processing_s)
+                events = (
+                    UnitEvent(chain, a, t_addr, armed_state, "arm"),
+                    UnitEvent(chain, a, t_data, UnitState(True, cmd.duty, cmd.freq, False), "run"),
+                )
+            else:
+                ch.running[a] = False
+                ch.duty[a] = 0
+                events = (
+                    UnitEvent(chain, a, t_addr, UnitState(False, 0, ch.freq[a], False), "stop"),
+                )
+        return CommandReport(chain, cmd, wire, t, s, events), 0
+
+    def _send_bytes(
+        self,
+        chain: int,
+        cmd: BleCommand | ChainCommand | None,
+        wire: bytes,
+        t: float,
+    ) -> tuple[CommandReport, int]:
+        """Byte-level engine: every byte through every hop, with faults."""
+        B = BYTE_TIME_S
+        p = self.hop_processing_s
+        busy = self._line_busy.get(chain, 0.0)
+        s = t if t > busy else busy
+        self._line_busy[chain] = s + B * len(wire)
+        ch = self._chains.get(chain)
+        if ch is None:
+            return CommandReport(chain, cmd, wire, t, s, ()), 0
+        # (time the byte is whole at the next receiver, 9-bit symbol)
+        incoming = [(s + B * (i + 1), b | (_PARITY[b] << 8)) for i, b in enumerate(wire)]
+        events: list[UnitEvent] = []
+        dropped = 0
+        corrupt = self.corrupt
+        per, plost = self.parity_error_rate, self.loss_rate
+        rand = self._rand
+        running, duty, freq, armed, txb = ch.running, ch.duty, ch.freq, ch.armed, ch.tx_busy
+        for k in range(ch.n):
+            out = []
+            for tr, sym in incoming:
+                if corrupt is not None:
+                    sym = corrupt(chain, k, sym)
+                    if sym is None:
+                        dropped += 1
+                        continue
+                if plost and rand() < plost:
+                    dropped += 1
+                    continue
+                if per and rand() < per:
+                    sym ^= 0x100
+                byte = sym & 0xFF
+                if (sym >> 8) & 1 != _PARITY[byte]:  # rule 1
+                    dropped += 1
+                    continue
+                ta = tr + p
+                if byte & 0x80:
+                    if armed[k]:  # rule 5
+                        running[k] = True
+                        duty[k] = (byte >> 3) & 0x0F
+                        freq[k] = byte & 0x07
+                        armed[k] = False
+                        ch.armed_count -= 1
+                        events.append(UnitEvent(chain, k, ta, ch.state(k), "run"))
+                        continue
+                    fwd = byte  # rule 4
+                else:
+                    if byte >> 1:  # rule 2
+                        if armed[k]:
+                            armed[k] = False
+                            ch.armed_count -= 1
+                            events.append(UnitEvent(chain, k, ta, ch.state(k), "clear"))
+                        fwd = byte - 2
+                    else:  # rule 3
+                        if byte & 1:
+                            if not armed[k]:
+                                armed[k] = True
+                                ch.armed_count += 1
+                            events.append(UnitEvent(chain, k, ta, ch.state(k), "arm"))
+                        else:
+                            running[k] = False
+                            duty[k] = 0
+                            if armed[k]:
+                                armed[k] = False
+                                ch.armed_count -= 1
+                            events.append(UnitEvent(chain, k, ta, ch.state(k), "stop"))
+                        continue
+                st = ta if ta > txb[k] else txb[k]
+                txb[k] = st + B
+                out.append((st + B, fwd | (_PARITY[fwd] << 8)))
+            incoming = out
+            if not incoming:
+                break
+        events.sort(key=lambda e: e.time)
+        return CommandReport(chain, cmd, wire, t, s, tuple(events)), dropped
+
+
+def _act_time(s: float, i: int, address: int, p: float) -> float:
+    """When unit ``address`` acts on byte ``i`` of a group whose first byte starts at ``s``.
+
+    Summed hop by hop in the same order as the byte engine, so both give the
+    same floating-point value: whole at unit 0 after ``i + 1`` byte times, then
+    per hop one processing delay and one byte time.
+    """
+    B = BYTE_TIME_S
+    t = s + B * (i + 1) + p
+    for _ in range(address):
+        t = t + B
+        t = t + p
+    return t
+
+
+def _startup_field(s: object, name: str) -> int:
+    if isinstance(s, Mapping):
+        return int(s[name])
+    return int(getattr(s, name))
+
+
+_BLE_CACHE: dict[tuple[int, int, bool, int, int], BleCommand] = {}
+
+
+def _ble_command(chain: int, address: int, start: bool, duty: int, freq: int) -> BleCommand:
+    key = (chain, address, start, duty, freq)
+    cmd = _BLE_CACHE.get(key)
+    if cmd is None:
+        cmd = _BLE_CACHE[key] = BleCommand(chain, address, start, duty, freq)
+    return cmd
+
+
+def _group_chain_bytes(raw: bytes) -> list[tuple[ChainCommand | None, bytes]]:
+    """Split raw chain bytes into commands where they form one, else single bytes."""
+    out: list[tuple[ChainCommand | None, bytes]] = []
+    i, n = 0, len(raw)
+    while i < n:
+        b = raw[i]
+        if not b & 0x80:
+            if b & 1:
+                if i + 1 < n and raw[i + 1] & 0x80:
+                    d = raw[i + 1]
+                    out.append((ChainCommand(b >> 1, True, (d >> 3) & 0x0F, d & 0x07), raw[i : i + 2]))
+                    i += 2
+                    continue
+                out.append((None, raw[i : i + 1]))
+            else:
+                out.append((ChainCommand(b >> 1, False), raw[i : i + 1]))
+        else:
+            out.append((None, raw[i : i + 1]))
+        i += 1
+    return out
+
+
+class VirtualTransport(Transport):
+    """A transport that delivers to a :class:`VirtualVest` instead of hardware.
+
+    ``mode="ble"``: commands are encoded into BLE writes (``per_write`` real
+    commands each) and each write reaches the control unit ``ble_latency_s``
+    after it is sent (default 14 ms, the paper's measured Bluetooth latency).
+    Writes with response are serialised: the next write goes out
+    ``ble_write_interval_s`` after the previous one (default: ``ble_latency_s``,
+    a conservative assumption). ``mode="chain"``: commands go straight onto the
+    chain lines at send time, as a USB serial adapter on a chain would put them.
+
+    ``clock`` gives the send time (default: seconds since the transport was
+    made, by ``time.perf_counter``); pass a simulated clock for reproducible
+    times. Every send returns its :class:`EmulatorReport`, also kept in
+    :attr:`last_report` and the last ``history`` reports in :attr:`reports`.
+    """
+
+    name = "virtual"
+
+    def __init__(
+        self,
+        vest: VirtualVest | None = None,
+        *,
+        ble_latency_s: float = BLE_LATENCY_S,
+        ble_write_interval_s: float | None = None,
+        per_write: int = BLE_PER_WRITE_DEFAULT,
+        mode: str = "ble",
+        clock: Callable[[], float] | None = None,
+        history: int = 256,
+    ) -> None:
+        if mode not in ("ble", "chain"):
+            raise ValueError(f"mode must be 'ble' or 'chain', got {mode!r}")
+        if not 0.0 <= float(ble_latency_s) < 10.0:
+            raise ValueError(f"ble_latency_s must be in 0..10 s, got {ble_latency_s!r}")
+        if isinstance(per_write, bool) or not isinstance(per_write, int) or not 1 <= per_write <= 20:
+            raise ValueError(f"per_write must be an integer in 1..20, got {per_write!r}")
+        self.vest = vest if vest is not None else VirtualVest()
+        self.mode = mode
+        self.ble_latency_s = float(ble_latency_s)
+        self.ble_write_interval_s = (
+            self.ble_latency_s if ble_write_interval_s is None else float(ble_write_interval_s)
+        )
+        self.per_write = per_write
+        if clock is None:
+            t0 = time.perf_counter()
+            clock = lambda: time.perf_counter() - t0  # noqa: E731
+        self.clock = clock
+        self.last_report: EmulatorReport | None = None
+        self.reports: deque[EmulatorReport] = deque(maxlen=history)
+        self._radio_free_at = 0.0
+        self._open = False
+        self._lock = threading.RLock()  # re-entrant: a signal handler may send mid-send
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def open(self) -> None:
+        self._open = True
+
+    def close(self) -> None:
+        self._open = False
+
+    def send(self, commands: Sequence[BleCommand]) -> EmulatorReport:
+        """Deliver ``commands`` to the emulator; returns what each unit did and when."""
+        if not self._open:
+            raise TransportError(self.name, "not open")
+        with self._lock:
+            now = max(float(self.clock()), self.vest.now if self.mode == "chain" else 0.0)
+            if self.mode == "ble":
+                reports = []
+                for frame in encode_ble(commands, self.per_write):
+                    w = max(now, self._radio_free_at)
+                    self._radio_free_at = w + self.ble_write_interval_s
+                    arrival = max(w + self.ble_latency_s, self.vest.now)
+                    reports.append(self.vest.receive_ble(frame, arrival))
+                report = EmulatorReport.merge(now, reports)
+            else:
+                per_chain: dict[int, list[BleCommand]] = {}
+                for c in commands:
+                    per_chain.setdefault(c.chain, []).append(c)
+                reports = [
+                    self.vest.receive_chain(
+                        chain, b"".join(c.to_chain().wire for c in cmds), now
+                    )
+                    for chain, cmds in per_chain.items()
+                ]
+                report = EmulatorReport.merge(now, reports)
+            self.last_report = report
+            self.reports.append(report)
+            return report

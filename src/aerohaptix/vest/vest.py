@@ -1,0 +1,567 @@
+"""The vest: per-actuator levels in, the fewest commands out, motors always stopped at the end.
+
+:class:`Vest` keeps what every actuator is doing, turns a new frame of levels
+into commands for only the actuators that changed (level 0 is a stop, a new
+frequency is a re-start), orders them so the slowest unit is reached as early
+as possible, and hands them to a :class:`~aerohaptix.vest.transports.Transport`.
+
+The chain never acknowledges and can lose bytes, and a unit vibrates until told
+to stop, so the host is the only safety net:
+
+* a keep-alive thread re-sends the current state (running units every tick,
+  stopped ones a few per tick in rotation);
+* every actuator is stopped on close, on an exception in a ``with`` block, on
+  SIGINT/SIGTERM, at interpreter exit, and when the transport fails (the
+  failure then raises :class:`VestError` with the transport's error chained).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import signal
+import threading
+import weakref
+from collections.abc import Mapping, Sequence
+from types import FrameType, TracebackType
+from typing import Any
+
+import numpy as np
+
+from aerohaptix.protocol import BLE_PER_WRITE_DEFAULT, MAX_DUTY, MAX_FREQ, BleCommand
+from aerohaptix.vest.layout import Layout, load_layout
+from aerohaptix.vest.transports.base import Transport, TransportError, make_transport
+
+__all__ = ["ORDERS", "LevelError", "Vest", "VestError", "order_commands"]
+
+ORDERS: tuple[str, ...] = ("farthest-first", "naive")
+"""Command orders: ``farthest-first`` (minimal worst-unit latency) or ``naive`` (layout order)."""
+
+
+class VestError(RuntimeError):
+    """The vest could not do what was asked (transport failure, closed vest)."""
+
+
+class LevelError(ValueError):
+    """A level, frequency or actuator id out of range; names the index or id and the value."""
+
+
+def order_commands(commands: Sequence[BleCommand], order: str = "farthest-first") -> list[BleCommand]:
+    """Commands in sending order.
+
+    ``farthest-first``: far addresses first, chains interleaved (sorted by
+    address, highest first, then by chain; stable). A far unit's bytes need the
+    most hops, so starting them first lets them travel while the near units'
+    bytes queue behind them; interleaving spreads each BLE write over all
+    chains, whose lines run in parallel, and leaves the near (fast) units for
+    the last write. ``naive`` keeps the given order.
+    """
+    if order == "naive":
+        return list(commands)
+    if order != "farthest-first":
+        raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
+    return sorted(commands, key=lambda c: (-c.address, c.chain))
+
+
+# --------------------------------------------------------------------------- safety net
+
+_OPEN: weakref.WeakSet[Vest] = weakref.WeakSet()
+_PREVIOUS: dict[int, Any] = {}
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_ATEXIT_REGISTERED = False
+_REGISTRY_LOCK = threading.Lock()
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    """Stop every open vest, then do what the previous handler would have done."""
+    terminating = signum != signal.SIGINT
+    prev = _PREVIOUS.get(signum, signal.SIG_DFL)  # before close() restores (and forgets) it
+    for v in list(_OPEN):
+        try:
+            if terminating:
+                v.close()
+            else:
+                v._emergency_stop()
+        except BaseException:  # the signal must still reach its target
+            pass
+    if callable(prev):
+        prev(signum, frame)
+        return
+    if prev == signal.SIG_IGN:
+        return
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+
+
+def _close_all() -> None:
+    for v in list(_OPEN):
+        try:
+            v.close()
+        except BaseException:  # at exit, stop as many as possible
+            pass
+
+
+def _register(v: Vest, install_handlers: bool) -> None:
+    global _ATEXIT_REGISTERED
+    with _REGISTRY_LOCK:
+        _OPEN.add(v)
+        if not _ATEXIT_REGISTERED:
+            atexit.register(_close_all)
+            _ATEXIT_REGISTERED = True
+        if install_handlers and threading.current_thread() is threading.main_thread():
+            for s in _SIGNALS:
+                current = signal.getsignal(s)
+                if current is not _on_signal:
+                    _PREVIOUS[s] = current
+                    signal.signal(s, _on_signal)
+
+
+def _unregister(v: Vest) -> None:
+    with _REGISTRY_LOCK:
+        _OPEN.discard(v)
+        if len(_OPEN) == 0 and threading.current_thread() is threading.main_thread():
+            for s in _SIGNALS:
+                if signal.getsignal(s) is _on_signal and s in _PREVIOUS:
+                    signal.signal(s, _PREVIOUS.pop(s))
+
+
+# --------------------------------------------------------------------------- the vest
+
+
+class Vest:
+    """A vest: set per-actuator levels, only the changes go on the wire.
+
+    ``layout``: a :class:`~aerohaptix.vest.Layout` or a layout name/file.
+    ``transport``: a :class:`Transport`, a kind for
+    :func:`~aerohaptix.vest.transports.make_transport`, or ``None`` for a
+    virtual vest built from the layout. ``frequency``: frequency index 0..7 for
+    every actuator, or per actuator (sequence in layout order or mapping id ->
+    index). ``keepalive_hz``: state re-sends per second (0 disables);
+    ``keepalive_stops``: stopped actuators re-stopped per tick (default: one
+    BLE write's worth). ``order``: ``"farthest-first"`` or ``"naive"``.
+    ``stop_repeats``: how many times close sends its stop-all (the chain may
+    lose bytes). Opens on :meth:`open`, on entering ``with``, or on the first
+    :meth:`set`.
+    """
+
+    def __init__(
+        self,
+        layout: Layout | str | os.PathLike[str],
+        transport: Transport | str | None = None,
+        *,
+        frequency: int | Sequence[int] | Mapping[int, int] = 2,
+        keepalive_hz: float = 2.0,
+        keepalive_stops: int | None = None,
+        per_write: int | None = None,
+        install_signal_handlers: bool = True,
+        order: str = "farthest-first",
+        stop_repeats: int = 2,
+    ) -> None:
+        self.layout = layout if isinstance(layout, Layout) else load_layout(layout)
+        if order not in ORDERS:
+            raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
+        if not float(keepalive_hz) >= 0.0:
+            raise ValueError(f"keepalive_hz must be >= 0, got {keepalive_hz!r}")
+        if isinstance(stop_repeats, bool) or not isinstance(stop_repeats, int) or stop_repeats < 1:
+            raise ValueError(f"stop_repeats must be an integer >= 1, got {stop_repeats!r}")
+        if transport is None or transport == "virtual":
+            from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
+
+            transport = VirtualTransport(VirtualVest.from_layout(self.layout))
+        elif isinstance(transport, str):
+            transport = make_transport(transport)
+        if not isinstance(transport, Transport):
+            raise ValueError(f"transport must be a Transport, a kind or None, got {transport!r}")
+        self.transport = transport
+        if per_write is None:
+            per_write = int(getattr(transport, "per_write", BLE_PER_WRITE_DEFAULT))
+        if isinstance(per_write, bool) or not isinstance(per_write, int) or not 1 <= per_write <= 20:
+            raise ValueError(f"per_write must be an integer in 1..20, got {per_write!r}")
+        self.per_write = per_write
+        self.order = order
+        self.keepalive_hz = float(keepalive_hz)
+        if keepalive_stops is not None and (
+            isinstance(keepalive_stops, bool) or not isinstance(keepalive_stops, int)
+            or keepalive_stops < 0
+        ):
+            raise ValueError(f"keepalive_stops must be an integer >= 0, got {keepalive_stops!r}")
+        self.keepalive_stops = keepalive_stops
+        self.stop_repeats = stop_repeats
+        self.install_signal_handlers = bool(install_signal_handlers)
+
+        n = len(self.layout)
+        acts = self.layout.actuators
+        self._n = n
+        self._chain = [a.chain for a in acts]
+        self._address = [a.address for a in acts]
+        self.frequency = self._parse_freq(frequency, "frequency", np.full(n, 0, np.int64))
+        self.frequency.flags.writeable = False
+        # sending rank for farthest-first: highest address first, then chain, then layout order
+        keys = sorted(range(n), key=lambda i: (-self._address[i], self._chain[i], i))
+        rank = np.empty(n, np.int64)
+        rank[keys] = np.arange(n)
+        self._rank = rank
+        self._ff_perm = np.asarray(keys, np.int64)  # all indices in farthest-first order
+        self._stop_cmds = [BleCommand(a.chain, a.address, False) for a in acts]
+        self._start_cmds: list[list[BleCommand | None]] = [
+            [None] * ((MAX_DUTY + 1) * (MAX_FREQ + 1)) for _ in range(n)
+        ]
+        self._startup = tuple(self.layout.startup)
+        self._startup_stops = tuple(BleCommand(c.chain, c.address, False) for c in self._startup)
+
+        self._levels = np.zeros(n, np.int64)
+        self._freqs = self.frequency.copy()
+        self._known = False
+        self._opened = False
+        self._closed = False
+        self._lock = threading.RLock()
+        self._ka_stop = threading.Event()
+        self._ka_thread: threading.Thread | None = None
+        self._ka_cursor = 0
+        self.last_error: BaseException | None = None
+        """The last error the keep-alive thread met (it keeps running)."""
+
+    # ------------------------------------------------------------------ state
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def levels(self) -> np.ndarray:
+        """(N,) int levels the vest is driving now, in layout order (a read-only copy)."""
+        out = self._levels.copy()
+        out.flags.writeable = False
+        return out
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """(N,) int frequency index of each actuator's current (or last) command."""
+        out = self._freqs.copy()
+        out.flags.writeable = False
+        return out
+
+    @property
+    def state_known(self) -> bool:
+        """False after a transport failure until a full re-send succeeded."""
+        return self._known
+
+    @property
+    def is_open(self) -> bool:
+        """Whether the vest is open (and not closed)."""
+        return self._opened and not self._closed
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def open(self) -> Vest:
+        """Open the transport, stop every actuator, switch the start-up units on, start keep-alive."""
+        with self._lock:
+            if self._closed:
+                raise VestError("the vest is closed; make a new Vest")
+            if self._opened:
+                return self
+            try:
+                self.transport.open()
+            except TransportError as err:
+                raise VestError(f"cannot open the vest: {err}") from err
+            self._opened = True
+            _register(self, self.install_signal_handlers)
+            self._send(self._startup + tuple(self._ordered_all_stops()))
+            self._known = True
+        if self.keepalive_hz > 0:
+            self._ka_stop.clear()
+            self._ka_thread = threading.Thread(
+                target=self._keepalive_loop, name="aerohaptix-vest-keepalive", daemon=True
+            )
+            self._ka_thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop every actuator and the start-up units, stop keep-alive, close the transport.
+
+        Idempotent. A failure to send the stops raises :class:`VestError` after
+        the transport has been closed.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._ka_stop.set()
+        t = self._ka_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=2.0)
+        error: BaseException | None = None
+        with self._lock:
+            try:
+                if self._opened and self.transport.is_open:
+                    stops = tuple(self._ordered_all_stops()) + self._startup_stops
+                    for _ in range(self.stop_repeats):
+                        try:
+                            self.transport.send(stops)
+                        except TransportError as err:
+                            error = err
+                            break
+                    self._levels[:] = 0
+            finally:
+                try:
+                    self.transport.close()
+                finally:
+                    _unregister(self)
+        if error is not None:
+            self._known = False
+            raise VestError(f"stopping the vest on close failed: {error}") from error
+
+    def __enter__(self) -> Vest:
+        return self.open()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        try:
+            self.close()
+        except VestError:
+            if exc is None:
+                raise
+
+    def __del__(self) -> None:  # last resort; close() is the real path
+        try:
+            if getattr(self, "_opened", False) and not getattr(self, "_closed", True):
+                self.close()
+        except BaseException:  # never raise from a finaliser
+            pass
+
+    # ------------------------------------------------------------------ commands
+
+    def set(
+        self,
+        levels: Sequence[int] | np.ndarray | Mapping[int, int],
+        *,
+        freq: int | Sequence[int] | Mapping[int, int] | None = None,
+    ) -> list[BleCommand]:
+        """Drive the actuators at ``levels``; send only what changed; return the commands sent.
+
+        ``levels``: one level 0..15 per actuator in layout order, or a mapping
+        actuator id -> level (actuators not named keep their level). ``freq``:
+        frequency index for this frame, one for all or per actuator (default:
+        the vest's :attr:`frequency`). A level-0 actuator gets a stop; a running
+        actuator whose level or frequency changed gets a start.
+        """
+        with self._lock:
+            if not self._opened or self._closed:
+                self.open()
+            new = self._parse_levels(levels)
+            nf = self.frequency if freq is None else self._parse_freq(freq, "freq", self.frequency)
+            ff = self.order == "farthest-first"
+            if self._known:
+                changed = (new != self._levels) | ((new > 0) & (nf != self._freqs))
+                if ff:
+                    perm = self._ff_perm
+                    idx = perm[changed[perm]]
+                else:
+                    idx = np.flatnonzero(changed)
+                if idx.size == 0:
+                    return []
+            else:
+                idx = self._ff_perm if ff else np.arange(self._n)
+            cmds = self._commands(idx, new, nf)
+            cmds = list(self._startup) + cmds if not self._known else cmds
+            self._send(cmds)
+            self._levels = new
+            self._freqs = nf.copy() if nf is self.frequency else nf
+            self._known = True
+            return cmds
+
+    def stop_all(self) -> None:
+        """Stop every actuator now (whatever the vest believes they are doing).
+
+        Start-up units (power converters) stay on; :meth:`close` stops them too.
+        """
+        with self._lock:
+            if not self._opened or self._closed:
+                return
+            self._send(self._ordered_all_stops())
+            self._levels[:] = 0
+
+    def refresh(self) -> list[BleCommand]:
+        """Re-send the current state once (what the keep-alive thread does each tick).
+
+        Start-up units and every running actuator are re-started; up to
+        :attr:`keepalive_stops` stopped actuators are re-stopped, in rotation
+        (by default as many as fit in one BLE write with the running ones, at
+        least one, so a tick costs one write when it can).
+        After a transport failure (state unknown) everything is re-sent.
+        """
+        with self._lock:
+            if not self._opened or self._closed:
+                return []
+            if not self._known:
+                cmds = list(self._startup) + self._commands(
+                    self._ordered(np.arange(self._n)), self._levels, self._freqs
+                )
+                self._send(cmds)
+                self._known = True
+                return cmds
+            running = np.flatnonzero(self._levels > 0)
+            stopped = np.flatnonzero(self._levels == 0)
+            picked: list[int] = []
+            budget = self.keepalive_stops
+            if budget is None:
+                budget = max(1, self.per_write - len(self._startup) - int(running.size))
+            if stopped.size and budget > 0:
+                k = min(budget, stopped.size)
+                start = self._ka_cursor % stopped.size
+                picked = [int(stopped[(start + j) % stopped.size]) for j in range(k)]
+                self._ka_cursor = start + k
+            idx = self._ordered(np.concatenate([running, np.asarray(picked, np.int64)]))
+            cmds = list(self._startup) + self._commands(idx, self._levels, self._freqs)
+            if cmds:
+                self._send(cmds)
+            return cmds
+
+    # ------------------------------------------------------------------ internals
+
+    def _ordered(self, idx: np.ndarray) -> np.ndarray:
+        if self.order == "farthest-first" and idx.size > 1:
+            return idx[np.argsort(self._rank[idx], kind="stable")]
+        return np.sort(idx) if self.order == "naive" else idx
+
+    def _ordered_all_stops(self) -> list[BleCommand]:
+        stops = self._stop_cmds
+        return [stops[i] for i in self._ordered(np.arange(self._n)).tolist()]
+
+    def _commands(self, idx: np.ndarray, levels: np.ndarray, freqs: np.ndarray) -> list[BleCommand]:
+        stops, starts = self._stop_cmds, self._start_cmds
+        out: list[BleCommand] = []
+        ii = idx.tolist()
+        for i, lv, f in zip(ii, levels[idx].tolist(), freqs[idx].tolist(), strict=True):
+            if lv == 0:
+                out.append(stops[i])
+                continue
+            key = (lv << 3) | f
+            c = starts[i][key]
+            if c is None:
+                c = starts[i][key] = BleCommand(self._chain[i], self._address[i], True, lv, f)
+            out.append(c)
+        return out
+
+    def _send(self, cmds: Sequence[BleCommand]) -> None:
+        try:
+            self.transport.send(cmds)
+        except TransportError as err:
+            self._fail()
+            raise VestError(
+                f"sending {len(cmds)} command(s) failed ({err}); stop-all was attempted and "
+                "the vest's state is unknown"
+            ) from err
+
+    def _fail(self) -> None:
+        """After a transport failure: try one stop-all, then mark the state unknown."""
+        try:
+            self.transport.send(self._ordered_all_stops() + list(self._startup_stops))
+        except Exception:  # best effort, the original error is raised
+            pass
+        self._levels[:] = 0
+        self._known = False
+
+    def _emergency_stop(self) -> None:
+        """Stop everything from a signal handler (re-entrant: the lock is an RLock)."""
+        if not self._opened or self._closed:
+            return
+        with self._lock:
+            try:
+                self.transport.send(self._ordered_all_stops())
+            except Exception:  # a signal handler must not raise this
+                self._known = False
+            self._levels[:] = 0
+
+    def _keepalive_loop(self) -> None:
+        period = 1.0 / self.keepalive_hz
+        while not self._ka_stop.wait(period):
+            try:
+                self.refresh()
+            except Exception as err:  # keep trying; set() reports failures
+                self.last_error = err
+
+    def _parse_levels(self, levels: Any) -> np.ndarray:
+        n = self._n
+        if isinstance(levels, Mapping):
+            new = self._levels.copy()
+            for aid, lv in levels.items():
+                try:
+                    i = self.layout.index_of(aid)
+                except ValueError:
+                    raise LevelError(
+                        f"levels: no actuator with id {aid!r} in layout {self.layout.name!r}"
+                    ) from None
+                if isinstance(lv, bool) or not isinstance(lv, int | np.integer) or not 0 <= lv <= MAX_DUTY:
+                    raise LevelError(
+                        f"levels: actuator id {aid!r} has level {lv!r}; levels are integers 0..{MAX_DUTY}"
+                    )
+                new[i] = lv
+            return new
+        arr = np.asarray(levels)
+        if arr.shape != (n,):
+            raise LevelError(
+                f"levels must have one value per actuator ({n} in layout {self.layout.name!r}), "
+                f"got shape {arr.shape}"
+            )
+        if arr.dtype.kind not in "iu":
+            if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+                arr = arr.astype(np.int64)
+            else:
+                items = list(levels) if isinstance(levels, list | tuple) else arr.tolist()
+                bad = _first_non_integer(items)
+                raise LevelError(
+                    f"levels[{bad}] = {items[bad]!r} is not an integer level 0..{MAX_DUTY}"
+                )
+        lo, hi = arr.min(), arr.max()
+        if lo < 0 or hi > MAX_DUTY:
+            bad = int(np.flatnonzero((arr < 0) | (arr > MAX_DUTY))[0])
+            raise LevelError(
+                f"levels[{bad}] = {int(arr[bad])} (actuator id {self.layout.actuators[bad].id}) "
+                f"is out of range 0..{MAX_DUTY}"
+            )
+        return arr.astype(np.int64, copy=True)
+
+    def _parse_freq(self, freq: Any, name: str, base: np.ndarray) -> np.ndarray:
+        n = self._n
+        if isinstance(freq, Mapping):
+            out = base.copy()
+            for aid, f in freq.items():
+                try:
+                    i = self.layout.index_of(aid)
+                except ValueError:
+                    raise LevelError(f"{name}: no actuator with id {aid!r}") from None
+                out[i] = _check_freq(f, f"{name}[id {aid!r}]")
+            return out
+        if isinstance(freq, int | np.integer) and not isinstance(freq, bool):
+            return np.full(n, _check_freq(freq, name), np.int64)
+        arr = np.asarray(freq)
+        if arr.shape != (n,) or arr.dtype.kind not in "iu":
+            raise LevelError(
+                f"{name} must be an integer 0..{MAX_FREQ}, a mapping id -> index, or {n} integers, "
+                f"got {freq!r}"
+            )
+        bad = np.flatnonzero((arr < 0) | (arr > MAX_FREQ))
+        if bad.size:
+            raise LevelError(f"{name}[{int(bad[0])}] = {int(arr[bad[0]])} is out of range 0..{MAX_FREQ}")
+        return arr.astype(np.int64, copy=True)
+
+
+def _check_freq(f: Any, name: str) -> int:
+    if isinstance(f, bool) or not isinstance(f, int | np.integer) or not 0 <= f <= MAX_FREQ:
+        raise LevelError(f"{name} = {f!r} is not a frequency index 0..{MAX_FREQ}")
+    return int(f)
+
+
+def _first_non_integer(items: list[Any]) -> int:
+    for i, v in enumerate(items):
+        if isinstance(v, np.generic):
+            v = v.item()
+        if isinstance(v, bool) or not isinstance(v, int | float) or v != v or float(v) != round(float(v)):
+            return i
+    return 0

@@ -1,0 +1,71 @@
+"""Latency figures come from the emulator and agree with the paper's measurements."""
+
+from __future__ import annotations
+
+import pytest
+
+from aerohaptix.protocol import BYTE_TIME_S
+from aerohaptix.vest.latency import (
+    END_TO_END_LIMIT_S,
+    PAPER_CHAIN_S,
+    chain_unit_latency,
+    compare_orders,
+    full_update_latency,
+    latency_budget,
+    unit_latencies,
+)
+from aerohaptix.vest.layout import builtin_layout
+
+LAYOUT = builtin_layout()
+
+
+def test_twentieth_unit_within_ten_percent_of_the_paper():
+    assert chain_unit_latency(19) == pytest.approx(PAPER_CHAIN_S, rel=0.10)
+    assert chain_unit_latency(19, start=False) == pytest.approx(PAPER_CHAIN_S, rel=0.01)
+    # a start carries one more byte than a stop
+    assert chain_unit_latency(7) - chain_unit_latency(7, start=False) == pytest.approx(BYTE_TIME_S)
+
+
+def test_latency_follows_the_emulator_not_constants():
+    slow = chain_unit_latency(19, hop_processing_s=100e-6)
+    assert slow - chain_unit_latency(19) == pytest.approx(20 * (100e-6 - 29.5e-6))
+
+
+def test_unit_latencies_grow_with_address():
+    lat = unit_latencies(LAYOUT)
+    assert len(lat) == len(LAYOUT)
+    for chain in LAYOUT.chains():
+        rows = sorted((u for u in lat if u.chain == chain), key=lambda u: u.address)
+        starts = [u.start_s for u in rows]
+        assert starts == sorted(starts) and len(set(starts)) == len(starts)
+        assert all(u.stop_s < u.start_s for u in rows)
+
+
+def test_full_update_orders():
+    cmp = compare_orders(LAYOUT)
+    assert cmp.naive.writes == cmp.optimised.writes == 4
+    assert cmp.optimised.worst_s < cmp.naive.worst_s and cmp.improvement_s > 0
+    assert cmp.optimised.worst_wire_s < cmp.naive.worst_wire_s
+    assert set(cmp.naive.per_chain_s) == set(LAYOUT.chains())
+    assert cmp.naive.worst_s == max(cmp.naive.per_chain_s.values())
+    # four serialised BLE writes dominate a 32-actuator update
+    assert cmp.optimised.worst_s > 4 * 0.014
+    one_write = full_update_latency(LAYOUT, per_write=20, ble_write_interval_s=0.0)
+    assert one_write.worst_s < cmp.optimised.worst_s
+    with pytest.raises(ValueError, match="order"):
+        full_update_latency(LAYOUT, order="random")
+
+
+def test_budget_against_the_paper():
+    b = latency_budget()
+    assert b.total_s == pytest.approx(b.paper_total_s, rel=0.02)  # 23 ms
+    assert b.within_limit and b.chain_within_limit and b.limit_s == END_TO_END_LIMIT_S
+    assert [r.paper_s for r in b.rows] == [0.005, 0.001, 0.014, 0.0025]
+    with_layout = latency_budget(LAYOUT)
+    assert with_layout.full_update is not None
+    assert with_layout.full_update_total_s == pytest.approx(
+        0.006 + with_layout.full_update.worst_s
+    )
+    fast_radio = latency_budget(LAYOUT, ble_latency_s=0.005)
+    assert fast_radio.full_update_total_s < with_layout.full_update_total_s
+    assert latency_budget(units=5).chain_s == pytest.approx(chain_unit_latency(4))

@@ -1,0 +1,398 @@
+"""The Vest: minimal diffs, ordering, keep-alive and the stop-all guarantees."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aerohaptix.protocol import BleCommand, encode_ble
+from aerohaptix.vest import (
+    LevelError,
+    Transport,
+    TransportError,
+    Vest,
+    VestError,
+    VirtualTransport,
+    VirtualVest,
+    builtin_layout,
+    order_commands,
+)
+from aerohaptix.vest.latency import full_update_latency
+
+LAYOUT = builtin_layout()
+N = len(LAYOUT)
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _vest(**kw):
+    clock = [0.0]
+    emu = VirtualVest.from_layout(LAYOUT, **kw.pop("emu", {}))
+    tr = VirtualTransport(emu, clock=lambda: clock[0])
+    kw.setdefault("keepalive_hz", 0)
+    kw.setdefault("install_signal_handlers", False)
+    return Vest(LAYOUT, tr, **kw), emu, clock
+
+
+def _running_actuators(emu):
+    """{actuator index: (duty, freq)} of the layout's actuators that run on the emulator."""
+    out = {}
+    for i, a in enumerate(LAYOUT.actuators):
+        s = emu.unit(a.chain, a.address)
+        if s.running:
+            out[i] = (s.duty, s.freq)
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    frames=st.lists(
+        st.tuples(st.lists(st.integers(0, 15), min_size=N, max_size=N), st.integers(0, 7)),
+        min_size=1,
+        max_size=6,
+    ),
+    sparse=st.booleans(),
+)
+def test_set_sends_exactly_the_changes(frames, sparse):
+    vest, emu, clock = _vest()
+    with vest:
+        prev = np.zeros(N, int)
+        prev_f = np.full(N, 2)
+        for k, (levels, f) in enumerate(frames):
+            lv = np.array(levels)
+            if sparse:  # mostly unchanged frames, the usual case
+                lv = np.where(np.arange(N) % 5 == k % 5, lv, prev)
+            clock[0] = 1.0 + k
+            sent = vest.set(lv, freq=f)
+            changed = {i for i in range(N) if lv[i] != prev[i] or (lv[i] > 0 and f != prev_f[i])}
+            by_place = {(a.chain, a.address): i for i, a in enumerate(LAYOUT.actuators)}
+            got = {by_place[(c.chain, c.address)] for c in sent}
+            assert got == changed and len(sent) == len(changed)
+            for c in sent:
+                i = by_place[(c.chain, c.address)]
+                assert c.start == (lv[i] > 0)
+                if c.start:
+                    assert (c.duty, c.freq) == (lv[i], f)
+            assert np.array_equal(vest.levels, lv)
+            want = {i: (int(lv[i]), f if lv[i] else 0) for i in range(N) if lv[i]}
+            got_run = _running_actuators(emu)
+            assert {i: d for i, (d, _) in got_run.items()} == {i: d for i, (d, _) in want.items()}
+            prev, prev_f = lv, np.full(N, f)
+    assert _running_actuators(emu) == {}
+
+
+def test_mapping_frequency_and_noop():
+    vest, emu, _ = _vest(frequency=3)
+    with vest:
+        a = LAYOUT.actuators[5]
+        sent = vest.set({a.id: 9})
+        assert sent == [BleCommand(a.chain, a.address, True, 9, 3)]
+        assert vest.set({a.id: 9}) == []  # nothing changed: nothing sent
+        sent = vest.set({a.id: 9}, freq=6)  # a frequency change resends
+        assert sent == [BleCommand(a.chain, a.address, True, 9, 6)]
+        assert emu.unit(a.chain, a.address).freq == 6
+        sent = vest.set({a.id: 0})
+        assert sent == [BleCommand(a.chain, a.address, False)]
+        assert vest.set({a.id: 0}, freq=1) == []  # a stopped actuator ignores frequency
+        # per-actuator frequency
+        f = np.arange(N) % 8
+        vest.set(np.full(N, 4), freq=f)
+        assert [emu.unit(x.chain, x.address).freq for x in LAYOUT.actuators] == list(f)
+
+
+def test_startup_units_are_on_while_open():
+    vest, emu, _ = _vest()
+    with vest:
+        for s in LAYOUT.startup:
+            assert emu.unit(s.chain, s.address) == (True, s.duty, s.freq, False)
+    for s in LAYOUT.startup:
+        assert not emu.unit(s.chain, s.address).running
+
+
+@pytest.mark.parametrize(
+    ("levels", "match"),
+    [
+        (np.zeros(N - 1, int), "one value per actuator"),
+        (np.r_[np.zeros(N - 1, int), 16], rf"levels\[{N - 1}\] = 16 .*out of range"),
+        (np.r_[np.zeros(3), 2.5, np.zeros(N - 4)], r"levels\[3\] = 2.5"),
+        ({999: 3}, "no actuator with id 999"),
+        ({LAYOUT.actuators[0].id: -1}, f"actuator id {LAYOUT.actuators[0].id} has level -1"),
+        ([0] * 4 + ["x"] + [0] * (N - 5), r"levels\[4\]"),
+    ],
+)
+def test_bad_levels_name_index_and_value(levels, match):
+    vest, _, _ = _vest()
+    with vest:
+        with pytest.raises(LevelError, match=match):
+            vest.set(levels)
+        with pytest.raises(LevelError, match="freq"):
+            vest.set(np.zeros(N, int), freq=8)
+
+
+def test_integral_floats_are_accepted():
+    vest, emu, _ = _vest()
+    with vest:
+        vest.set(np.full(N, 3.0))
+        assert len(_running_actuators(emu)) == N
+
+
+def test_farthest_first_order():
+    cmds = [BleCommand(c, a, True, 1, 0) for c in (0, 1) for a in (1, 5, 3)]
+    got = order_commands(cmds)
+    assert [(c.address, c.chain) for c in got] == [(5, 0), (5, 1), (3, 0), (3, 1), (1, 0), (1, 1)]
+    assert order_commands(cmds, "naive") == cmds
+    with pytest.raises(ValueError, match="order"):
+        order_commands(cmds, "random")
+    vest, _, _ = _vest()
+    with vest:
+        sent = vest.set(np.full(N, 5))
+        assert [c.address for c in sent] == sorted((c.address for c in sent), reverse=True)
+    naive, _, _ = _vest(order="naive")
+    with naive:
+        sent = naive.set(np.full(N, 5))
+        assert [(c.chain, c.address) for c in sent] == [(a.chain, a.address) for a in LAYOUT]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(0, 15), min_size=N, max_size=N), st.integers(1, 20))
+def test_farthest_first_is_never_slower_than_naive(levels, per_write):
+    if not any(levels):
+        levels[0] = 1
+    fast = full_update_latency(LAYOUT, levels=levels, order="farthest-first", per_write=per_write)
+    slow = full_update_latency(LAYOUT, levels=levels, order="naive", per_write=per_write)
+    assert fast.worst_s <= slow.worst_s + 1e-12
+
+
+def test_stop_all_on_exception_in_with_block():
+    vest, emu, _ = _vest()
+    with pytest.raises(ZeroDivisionError):
+        with vest:
+            vest.set(np.full(N, 7))
+            assert len(_running_actuators(emu)) == N
+            1 / 0  # noqa: B018
+    assert emu.running() == {}
+    assert not vest.transport.is_open
+
+
+def test_close_stops_everything_and_set_after_close_fails():
+    vest, emu, _ = _vest()
+    vest.set(np.full(N, 2))  # opens on first use
+    vest.stop_all()
+    assert _running_actuators(emu) == {} and not vest.levels.any()
+    assert len(emu.running()) == len(LAYOUT.startup)  # stop_all keeps the power converters
+    vest.set(np.full(N, 2))
+    vest.close()
+    vest.close()  # idempotent
+    assert emu.running() == {}
+    with pytest.raises(VestError, match="closed"):
+        vest.set(np.zeros(N, int))
+
+
+def _lose_first(kind_mask):
+    """A corruptor losing the first byte that matches ``kind_mask`` (address 0x00 / data 0x80)."""
+    state = {"done": False}
+
+    def corrupt(chain, hop, sym):
+        if not state["done"] and (sym & 0x80) == kind_mask and hop == 0 and chain == 1:
+            state["done"] = True
+            return None
+        return sym
+
+    return corrupt
+
+
+def test_keepalive_repairs_a_lost_start():
+    vest, emu, _ = _vest()
+    with vest:
+        a = LAYOUT.units_on_chain(1)[-1]
+        emu.corrupt = _lose_first(0x00)  # the start's address byte is lost on its first send
+        vest.set({a.id: 6})
+        assert not emu.unit(a.chain, a.address).running
+        vest.refresh()
+        assert emu.unit(a.chain, a.address) == (True, 6, 2, False)
+
+
+def test_keepalive_thread_repairs_a_lost_start_and_a_lost_stop():
+    vest, emu, clock = _vest(keepalive_hz=200.0)
+    with vest:
+        a = LAYOUT.units_on_chain(1)[2]
+        emu.corrupt = _lose_first(0x80)  # the data byte is lost: unit left armed
+        vest.set({a.id: 4})
+        deadline = time.monotonic() + 5
+        while not emu.unit(a.chain, a.address).running and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert emu.unit(a.chain, a.address) == (True, 4, 2, False)
+        emu.corrupt = _lose_first(0x00)  # now the stop is lost
+        vest.set({a.id: 0})
+        while emu.unit(a.chain, a.address).running and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert not emu.unit(a.chain, a.address).running  # re-stopped in rotation
+        assert vest.last_error is None
+
+
+class _Flaky(Transport):
+    """Wraps a VirtualTransport; fails the sends whose number is in ``fail``."""
+
+    name = "flaky"
+
+    def __init__(self, inner, fail):
+        self.inner, self.fail, self.calls = inner, set(fail), []
+
+    def open(self):
+        self.inner.open()
+
+    def close(self):
+        self.inner.close()
+
+    @property
+    def is_open(self):
+        return self.inner.is_open
+
+    def send(self, commands):
+        self.calls.append(list(commands))
+        if len(self.calls) in self.fail:
+            raise TransportError("flaky", f"send {len(self.calls)} failed")
+        return self.inner.send(commands)
+
+
+def test_transport_failure_stops_and_raises_vest_error():
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _Flaky(VirtualTransport(emu, clock=lambda: 0.0), fail={3})
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=False)
+    with vest:
+        vest.set(np.full(N, 5))  # call 2 (call 1: open)
+        with pytest.raises(VestError, match="stop-all was attempted") as info:
+            vest.set(np.full(N, 9))  # call 3 fails
+        assert isinstance(info.value.__cause__, TransportError)
+        assert all(not c.start for c in tr.calls[3]) and len(tr.calls[3]) >= N  # the stop-all
+        assert _running_actuators(emu) == {}
+        assert not vest.state_known
+        sent = vest.set(np.full(N, 1))  # state unknown: everything is re-sent
+        assert len(sent) == N + len(LAYOUT.startup) and vest.state_known
+    assert emu.running() == {}
+
+
+def test_transport_failure_on_close_is_raised():
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _Flaky(VirtualTransport(emu, clock=lambda: 0.0), fail={3, 4})
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=False)
+    vest.set(np.full(N, 5))
+    with pytest.raises(VestError, match="on close"):
+        vest.close()
+    assert not tr.is_open
+
+
+def test_sigint_stops_and_raises_keyboard_interrupt():
+    vest, emu, _ = _vest(install_signal_handlers=True)
+    with pytest.raises(KeyboardInterrupt):
+        with vest:
+            vest.set(np.full(N, 5))
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs here
+    assert emu.running() == {}
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_sigterm_stops_then_chains_to_the_previous_handler():
+    seen = []
+    old = signal.signal(signal.SIGTERM, lambda s, f: seen.append(s))
+    try:
+        vest, emu, _ = _vest(install_signal_handlers=True)
+        vest.open()
+        vest.set(np.full(N, 5))
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.2)
+        assert seen == [signal.SIGTERM]
+        assert emu.running() == {} and not vest.is_open
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+_CHILD = textwrap.dedent(
+    """
+    import sys, time
+    import numpy as np
+    from aerohaptix.vest import Vest, Transport, builtin_layout
+
+    class Log(Transport):
+        name = "log"
+        def __init__(self): self._open = False
+        def open(self): self._open = True
+        def close(self): self._open = False
+        @property
+        def is_open(self): return self._open
+        def send(self, commands):
+            for c in commands:
+                print(f"{c.chain} {c.address} {int(c.start)} {c.duty}", flush=True)
+
+    layout = builtin_layout()
+    vest = Vest(layout, Log(), keepalive_hz=0)
+    vest.set(np.full(len(layout), 7))
+    print("ready", flush=True)
+    if sys.argv[1] == "wait":
+        time.sleep(30)
+    """
+)
+
+
+def _final_states(lines):
+    state = {}
+    for line in lines:
+        if line == "ready":
+            continue
+        c, a, s, _ = map(int, line.split())
+        state[(c, a)] = s
+    return state
+
+
+@pytest.mark.parametrize("how", ["sigterm", "exit"])
+def test_subprocess_stops_on_sigterm_and_at_exit(how):
+    env = dict(os.environ, PYTHONPATH=SRC)
+    p = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, "wait" if how == "sigterm" else "exit"],
+        stdout=subprocess.PIPE, text=True, env=env,
+    )
+    assert p.stdout is not None
+    lines = []
+    for line in p.stdout:
+        lines.append(line.strip())
+        if line.strip() == "ready":
+            break
+    assert _final_states(lines) and any(_final_states(lines).values())
+    if how == "sigterm":
+        p.send_signal(signal.SIGTERM)
+    rest = p.stdout.read()  # not communicate(): it would skip what the line iterator buffered
+    p.wait(timeout=20)
+    lines += rest.strip().splitlines()
+    state = _final_states(lines)
+    assert state and not any(state.values()), state
+    assert p.returncode == (-signal.SIGTERM if how == "sigterm" else 0)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 1), st.integers(0, 9), st.booleans()),
+        min_size=1, max_size=6, unique_by=lambda x: (x[0], x[1]),
+    )
+)
+def test_farthest_first_is_optimal_within_one_write(spec):
+    cmds = [BleCommand(c, a, s, 3 if s else 0, 1 if s else 0) for c, a, s in spec]
+
+    def worst(order):
+        emu = VirtualVest({0: 10, 1: 10})
+        r = emu.receive_ble(encode_ble(order, 20)[0], 0.0)
+        return max(c.applied_at for c in r.commands)
+
+    best = min(worst(list(p)) for p in itertools.permutations(cmds))
+    assert worst(order_commands(cmds)) <= best + 1e-12

@@ -1,0 +1,366 @@
+"""The virtual vest against the spec's five unit rules, its timing and its transport."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aerohaptix.protocol import BYTE_TIME_S, BleCommand, ChainCommand, encode_ble, encode_chain
+from aerohaptix.vest.layout import builtin_layout
+from aerohaptix.vest.transports import (
+    HOP_PROCESSING_S,
+    TransportError,
+    UnitState,
+    VirtualTransport,
+    VirtualVest,
+    make_transport,
+    wire_symbol,
+)
+
+B = BYTE_TIME_S
+P = HOP_PROCESSING_S
+
+
+def _parity(b: int) -> int:
+    return bin(b).count("1") & 1
+
+
+# --------------------------------------------------------------------------- reference model
+
+
+class _RefUnit:
+    def __init__(self) -> None:
+        self.running, self.duty, self.freq, self.armed = False, 0, 0, False
+
+    def state(self) -> UnitState:
+        return UnitState(self.running, self.duty, self.freq, self.armed)
+
+
+def _reference(n, data, t0, fault):
+    """The spec's 5 rules, one byte at a time through the whole chain.
+
+    ``fault(hop, ordinal, symbol) -> symbol | None`` decides what reaches unit
+    ``hop`` (``ordinal``: how many bytes reached that hop before). Returns the
+    units and the events (address, time, kind, state) in processing order.
+    """
+    units = [_RefUnit() for _ in range(n)]
+    seen = [0] * n
+    events = []
+    for i, byte in enumerate(data):
+        sym = byte | (_parity(byte) << 8)
+        for k in range(n):
+            sym = fault(k, seen[k], sym)
+            seen[k] += 1
+            if sym is None:
+                break
+            b, par = sym & 0xFF, sym >> 8
+            if par != _parity(b):  # rule 1
+                break
+            t = t0 + (i + 1) * B + k * (B + P) + P
+            u = units[k]
+            if b & 0x80:
+                if u.armed:  # rule 5
+                    u.running, u.duty, u.freq, u.armed = True, (b >> 3) & 15, b & 7, False
+                    events.append((k, t, "run", u.state()))
+                    break
+                # rule 4: sent on unchanged
+            else:
+                addr = (b >> 1) & 0x3F
+                if addr:  # rule 2
+                    if u.armed:
+                        u.armed = False
+                        events.append((k, t, "clear", u.state()))
+                    b = (b & 0x81) | ((addr - 1) << 1)
+                else:  # rule 3
+                    if b & 1:
+                        u.armed = True
+                        events.append((k, t, "arm", u.state()))
+                    else:
+                        u.running, u.duty, u.armed = False, 0, False
+                        events.append((k, t, "stop", u.state()))
+                    break
+            sym = b | (_parity(b) << 8)
+    return units, events
+
+
+def _fault_fn(seed: int, rate: float):
+    """Deterministic faults keyed by (hop, ordinal): parity flips, losses, silent corruption."""
+
+    def fault(hop, ordinal, sym):
+        r = random.Random(f"{seed}:{hop}:{ordinal}")
+        x = r.random()
+        if x < rate:
+            return sym ^ 0x100  # wrong parity
+        if x < 2 * rate:
+            return None  # lost
+        if x < 2.5 * rate:  # two bits flipped: parity still right, content wrong
+            b = (sym & 0xFF) ^ (3 << r.randrange(7))
+            return b | (_parity(b) << 8)
+        return sym
+
+    return fault
+
+
+def _emulator_corrupt(fault):
+    seen: dict[int, int] = {}
+
+    def corrupt(chain, hop, sym):
+        k = seen.get(hop, 0)
+        seen[hop] = k + 1
+        return fault(hop, k, sym)
+
+    return corrupt
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    n=st.integers(1, 8),
+    data=st.lists(st.integers(0, 255), max_size=60),
+    seed=st.integers(0, 10**6),
+    rate=st.sampled_from([0.0, 0.05, 0.2]),
+    t0=st.floats(0, 10),
+)
+def test_emulator_matches_reference_on_random_streams(n, data, seed, rate, t0):
+    fault = _fault_fn(seed, rate)
+    ref_units, ref_events = _reference(n, data, t0, fault)
+    vest = VirtualVest({2: n}, corrupt=_emulator_corrupt(fault))
+    report = vest.receive_chain(2, bytes(data), t0)
+    assert [vest.unit(2, k) for k in range(n)] == [u.state() for u in ref_units]
+    got = sorted((e.address, e.time, e.kind, e.state) for e in report.events)
+    want = sorted(ref_events)
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        assert g[0] == w[0] and g[2:] == w[2:]
+        assert g[1] == pytest.approx(w[1], abs=1e-12)
+    # every event of a unit happens in input order
+    for k in range(n):
+        times = [e.time for e in report.events if e.address == k]
+        assert times == sorted(times)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 6),
+    data=st.lists(st.integers(0, 255), max_size=40),
+    cuts=st.lists(st.integers(0, 40), max_size=4),
+    seed=st.integers(0, 10**6),
+)
+def test_stream_split_across_calls_gives_the_same_states(n, data, cuts, seed):
+    fault = _fault_fn(seed, 0.1)
+    ref_units, _ = _reference(n, data, 0.0, fault)
+    vest = VirtualVest({0: n}, corrupt=_emulator_corrupt(fault))
+    bounds = sorted({0, len(data), *[min(c, len(data)) for c in cuts]})
+    for j, (a, b) in enumerate(zip(bounds, bounds[1:], strict=False)):
+        vest.receive_chain(0, bytes(data[a:b]), j * 1e-4)  # overlapping in time
+    assert [vest.unit(0, k) for k in range(n)] == [u.state() for u in ref_units]
+
+
+_commands = st.lists(
+    st.builds(
+        BleCommand,
+        chain=st.integers(0, 3),
+        address=st.integers(0, 9),
+        start=st.booleans(),
+        duty=st.integers(0, 15),
+        freq=st.integers(0, 7),
+    ),
+    max_size=30,
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    batches=st.lists(st.tuples(_commands, st.floats(0, 0.003)), max_size=5),
+    per_write=st.integers(1, 20),
+    stray=st.booleans(),
+)
+def test_fast_path_agrees_with_byte_level_engine(batches, per_write, stray):
+    fast = VirtualVest({0: 8, 1: 3, 3: 6})
+    slow = VirtualVest({0: 8, 1: 3, 3: 6}, byte_level=True)
+    t = 0.0
+    if stray:  # leaves unit 2 of chain 0 armed: the fast vest must fall back to bytes
+        for v in (fast, slow):
+            v.receive_chain(0, encode_chain([ChainCommand(2, True, 1, 1)])[:1], 0.0)
+        assert fast.unit(0, 2).armed
+    for cmds, dt in batches:
+        t += dt  # gaps shorter than a chain's traffic: line queues matter
+        for frame in encode_ble(cmds, per_write):
+            rf, rs = fast.receive_ble(frame, t), slow.receive_ble(frame, t)
+            assert len(rf.commands) == len(rs.commands)
+            for cf, cs in zip(rf.commands, rs.commands, strict=True):
+                assert cf.command == cs.command and cf.sent_at == cs.sent_at
+                assert [(e.address, e.kind, e.state) for e in cf.events] == [
+                    (e.address, e.kind, e.state) for e in cs.events
+                ]
+                for ef, es in zip(cf.events, cs.events, strict=True):
+                    assert ef.time == pytest.approx(es.time, abs=1e-12)
+    assert fast.snapshot() == slow.snapshot()
+
+
+# --------------------------------------------------------------------------- rules and consequences
+
+
+def test_lost_data_byte_leaves_unit_armed_until_next_address_byte():
+    drop_data = {"done": False}
+
+    def corrupt(chain, hop, sym):
+        if hop == 3 and sym & 0x80 and not drop_data["done"]:
+            drop_data["done"] = True
+            return sym ^ 0x100  # parity error on the data byte reaching unit 3
+        return sym
+
+    vest = VirtualVest({0: 6}, corrupt=corrupt)
+    vest.receive_ble(encode_ble([BleCommand(0, 3, True, 9, 4)])[0], 0.0)
+    assert vest.unit(0, 3) == UnitState(False, 0, 0, True)
+    # a command for unit 1 never reaches unit 3: still armed
+    vest.receive_ble(encode_ble([BleCommand(0, 1, True, 5, 1)])[0], 0.1)
+    assert vest.unit(0, 3).armed and vest.unit(0, 1).running
+    # an address byte for unit 5 passes unit 3 and clears it
+    r = vest.receive_ble(encode_ble([BleCommand(0, 5, False)])[0], 0.2)
+    assert not vest.unit(0, 3).armed and not vest.unit(0, 3).running
+    assert [(e.address, e.kind) for e in r.events] == [(3, "clear"), (5, "stop")]
+
+
+def test_stop_is_immediate_and_clears_pending_start():
+    vest = VirtualVest({0: 2})
+    vest.receive_chain(0, bytes([0x01]), 0.0)  # start for unit 0, no data byte
+    assert vest.unit(0, 0).armed
+    vest.receive_chain(0, bytes([0x00]), 0.0)
+    assert vest.unit(0, 0) == UnitState(False, 0, 0, False)
+
+
+def test_data_byte_without_start_passes_the_whole_chain():
+    vest = VirtualVest({0: 4})
+    r = vest.receive_chain(0, bytes([0x80 | (7 << 3) | 3]), 0.0)
+    assert r.events == [] and not any(s.running for s in vest.snapshot().values())
+
+
+def test_ble_frame_rules():
+    vest = VirtualVest({0: 4})
+    frame = encode_ble([BleCommand(0, 1, True, 3, 2)])[0]
+    r = vest.receive_ble(frame[:-1], 0.0)
+    assert r.rejected and "multiple of 3" in r.rejected and r.commands == ()
+    assert not vest.unit(0, 1).running
+    r = vest.receive_ble(frame, 0.0)
+    assert r.rejected is None and len(r.commands) == 1  # the 19 0xFF pad slots are skipped
+    assert vest.unit(0, 1) == UnitState(True, 3, 2, False)
+    # fields are masked as the firmware does: byte 2 top bits and byte 1 bit 1 ignored
+    vest.receive_ble(bytes([0x02 | 0x00, 0x80 | 0x01, 0x80]), 0.0)
+    assert not vest.unit(0, 1).running
+    assert vest.receive_ble(b"", 0.0).commands == ()
+
+
+def test_chains_run_in_parallel_and_queue_per_line():
+    vest = VirtualVest({0: 5, 1: 5})
+    cmds = [BleCommand(0, 4, True, 1, 0), BleCommand(1, 4, True, 1, 0), BleCommand(0, 4, False)]
+    r = vest.receive_ble(encode_ble(cmds)[0], 1.0)
+    a, b, c = (x.applied_at for x in r.commands)
+    assert a == pytest.approx(b, abs=1e-12)  # two chains, same time
+    assert c - 1.0 == pytest.approx(2 * B + 5 * (B + P), abs=1e-12)  # queued behind 2 bytes
+    assert r.commands[2].sent_at == pytest.approx(1.0 + 2 * B)
+    # a later frame while the line is still busy waits for it
+    r2 = vest.receive_ble(encode_ble([BleCommand(0, 0, False)])[0], 1.0 + B)
+    assert r2.commands[0].sent_at == pytest.approx(1.0 + 3 * B)
+
+
+def test_twentieth_unit_latency_matches_the_paper():
+    vest = VirtualVest({0: 20})
+    stop = vest.receive_ble(encode_ble([BleCommand(0, 19, False)])[0], 0.0).commands[0]
+    start = vest.receive_ble(encode_ble([BleCommand(0, 19, True, 5, 2)])[0], 1.0).commands[0]
+    assert stop.applied_at == pytest.approx(2.5e-3, rel=0.10)
+    assert start.applied_at - 1.0 == pytest.approx(2.5e-3, rel=0.10)
+    hop = [
+        vest.receive_ble(encode_ble([BleCommand(0, k, False)])[0], 2.0 + k).commands[0].applied_at
+        - (2.0 + k)
+        for k in (10, 11)
+    ]
+    assert hop[1] - hop[0] == pytest.approx(125e-6, rel=0.01)
+
+
+def test_time_may_not_go_backwards():
+    vest = VirtualVest({0: 1})
+    vest.receive_chain(0, b"\x00", 1.0)
+    with pytest.raises(ValueError, match="backwards"):
+        vest.receive_chain(0, b"\x00", 0.5)
+
+
+def test_seeded_random_faults_are_reproducible_and_near_their_rate():
+    data = encode_chain([ChainCommand(0, True, 3, 3)]) * 500
+
+    def run(seed):
+        v = VirtualVest({0: 1}, parity_error_rate=0.1, loss_rate=0.1, seed=seed)
+        r = v.receive_chain(0, data, 0.0)
+        return r.dropped_bytes, [(e.kind, e.time) for e in r.events]
+
+    assert run(5) == run(5)
+    assert run(5) != run(6)
+    dropped, _ = run(5)
+    assert 0.14 * len(data) < dropped < 0.26 * len(data)
+
+
+def test_from_layout_counts_startup_units_and_firmware():
+    layout = builtin_layout()
+    vest = VirtualVest.from_layout(layout)
+    want: dict[int, int] = {}
+    for a in layout.actuators:
+        want[a.chain] = max(want.get(a.chain, 0), a.address + 1)
+    for s in layout.startup:
+        want[s.chain] = max(want.get(s.chain, 0), s.address + 1)
+    assert vest.chains == want
+    assert vest.firmware.name == layout.firmware
+
+
+def test_bad_construction_is_rejected():
+    with pytest.raises(ValueError, match="chain"):
+        VirtualVest({16: 3})
+    with pytest.raises(ValueError, match="units on chain 0"):
+        VirtualVest({0: 65})
+    with pytest.raises(ValueError, match="loss_rate"):
+        VirtualVest(4, loss_rate=1.5)
+    with pytest.raises(ValueError, match="chain 7 has no units"):
+        VirtualVest({0: 1}).unit(7, 0)
+
+
+def test_wire_symbol():
+    assert wire_symbol(0x03) == 0x03  # two ones: parity 0
+    assert wire_symbol(0x01) == 0x101
+    assert wire_symbol(0x01, parity_ok=False) == 0x01
+
+
+# --------------------------------------------------------------------------- transport
+
+
+def test_virtual_transport_ble_timing_and_report():
+    now = [0.0]
+    tr = VirtualTransport(VirtualVest({0: 4, 1: 4}), clock=lambda: now[0], per_write=2)
+    with pytest.raises(TransportError) as info:
+        tr.send([BleCommand(0, 1, False)])
+    assert info.value.transport == "virtual" and info.value.reason == "not open"
+    with tr:
+        cmds = [BleCommand(0, 3, True, 4, 1), BleCommand(1, 0, True, 2, 2), BleCommand(0, 0, False)]
+        r = tr.send(cmds)
+        assert tr.last_report is r and len(r.commands) == 3
+        lat = r.latencies()
+        assert lat[0] == pytest.approx(0.014 + B + 4 * (B + P))
+        assert lat[2] == pytest.approx(2 * 0.014 + (B + P))  # second write, serialised
+        assert tr.vest.unit(0, 3) == UnitState(True, 4, 1, False)
+    assert not tr.is_open
+
+
+def test_virtual_transport_chain_mode():
+    tr = VirtualTransport(VirtualVest({0: 3}), mode="chain", clock=lambda: 2.0)
+    tr.open()
+    r = tr.send([BleCommand(0, 2, True, 7, 7)])
+    assert r.latencies()[0] == pytest.approx(B + 3 * (B + P))
+    with pytest.raises(ValueError, match="mode"):
+        VirtualTransport(mode="usb")
+
+
+def test_make_transport():
+    t = make_transport("virtual", layout=builtin_layout())
+    assert isinstance(t, VirtualTransport) and 5 in t.vest.chains
+    with pytest.raises(ValueError, match="'virtual', 'ble', 'serial'"):
+        make_transport("carrier-pigeon")
