@@ -1,0 +1,548 @@
+"""The perceptual-study runner (paper Section IV-A): cue each actuator, record the direction felt.
+
+One participant's run plays every actuator of a layout ``repetitions`` times in a
+seeded random order (the *plan*), each cue at a fixed level and frequency for a fixed
+duration, then waits for the participant to point and confirm a direction through a
+:class:`~aerohaptix.layoutopt.pointing.PointingHub` (browser page, WebSocket tracker or
+UDP).  Every answer is appended to the data set and flushed to disk before the next cue,
+so a crash loses at most the trial in progress; running again with the same output
+resumes where the run stopped, in the same order (the plan is saved beside the data).
+
+The vest is always switched off after a cue (``try/finally`` around it, on top of the
+:class:`~aerohaptix.vest.Vest`'s own stop-all guarantees).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import zlib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from aerohaptix.layoutopt.pointing import PointedDirection
+
+__all__ = [
+    "PLAN_FORMAT",
+    "CollectError",
+    "CollectEvent",
+    "CollectResult",
+    "CollectSettings",
+    "CollectStopped",
+    "CollectTimeout",
+    "PointerLike",
+    "Trial",
+    "TrialPlan",
+    "load_or_make_plan",
+    "make_plan",
+    "plan_path",
+    "recorded_trials",
+    "remaining_trials",
+    "run_collection",
+    "study_layout",
+]
+
+PLAN_FORMAT = "aerohaptix-collect-plan"
+_PLAN_VERSION = 1
+_ON_TIMEOUT = ("defer", "skip", "abort")
+
+
+class CollectError(ValueError):
+    """Bad study settings, or a plan / data file that does not match this run."""
+
+
+class CollectTimeout(RuntimeError):
+    """No direction arrived in time and ``on_timeout="abort"``."""
+
+
+class CollectStopped(RuntimeError):
+    """The pointing input was closed while the runner waited for a direction."""
+
+
+@dataclass(frozen=True, order=True)
+class Trial:
+    """One cue: which actuator (by id) and which repetition of it (0-based)."""
+
+    actuator: int
+    repetition: int
+
+
+@dataclass(frozen=True)
+class CollectSettings:
+    """How each trial is run.
+
+    level / frequency: the cue's duty level (0..15) and frequency index (0..7; None =
+    the vest's default).  duration_s: how long the cue vibrates.  gap_s: pause after an
+    answer before the next cue.  response_timeout_s: how long to wait for a direction
+    (None = forever); on a timeout ``on_timeout`` decides: ``defer`` replays the trial
+    after the others (at most ``max_attempts`` cues in all, then it is left unrecorded),
+    ``skip`` leaves it unrecorded (a later resume plays it again), ``abort`` raises
+    :class:`CollectTimeout`.  break_every / break_s: a rest of ``break_s`` seconds after
+    every ``break_every`` recorded trials (0 = no breaks); a ``continue`` message ends it
+    early.  reveal_actuator: include the actuator id in state messages (for simulated
+    participants and demos only: a real participant must not see it).
+    """
+
+    level: int = 12
+    frequency: int | None = None
+    duration_s: float = 1.0
+    gap_s: float = 0.5
+    response_timeout_s: float | None = None
+    on_timeout: str = "defer"
+    max_attempts: int = 3
+    break_every: int = 46
+    break_s: float = 60.0
+    reveal_actuator: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.level, bool) or not isinstance(self.level, int) or not 0 <= self.level <= 15:
+            raise CollectError(f"collect settings: level must be an int 0..15, got {self.level!r}")
+        if self.frequency is not None and (
+            isinstance(self.frequency, bool) or not isinstance(self.frequency, int)
+            or not 0 <= self.frequency <= 7
+        ):
+            raise CollectError(f"collect settings: frequency must be an index 0..7, got {self.frequency!r}")
+        for name in ("duration_s", "gap_s", "break_s"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise CollectError(f"collect settings: {name} must be a number >= 0, got {value!r}")
+        if self.duration_s <= 0:
+            raise CollectError(f"collect settings: duration_s must be > 0, got {self.duration_s!r}")
+        t = self.response_timeout_s
+        if t is not None and (not isinstance(t, int | float) or not math.isfinite(t) or t <= 0):
+            raise CollectError(f"collect settings: response_timeout_s must be > 0 or None, got {t!r}")
+        if self.on_timeout not in _ON_TIMEOUT:
+            raise CollectError(
+                f"collect settings: on_timeout must be one of {list(_ON_TIMEOUT)}, got {self.on_timeout!r}"
+            )
+        if isinstance(self.max_attempts, bool) or not isinstance(self.max_attempts, int) or self.max_attempts < 1:
+            raise CollectError(f"collect settings: max_attempts must be an int >= 1, got {self.max_attempts!r}")
+        if isinstance(self.break_every, bool) or not isinstance(self.break_every, int) or self.break_every < 0:
+            raise CollectError(f"collect settings: break_every must be an int >= 0, got {self.break_every!r}")
+
+
+def _initial_layout() -> Any:
+    """The paper's 46-actuator grid on the default body, wired on three chains.
+
+    Front (18) on chain 0, back (18) on chain 1, waist sides and shoulders (10) on
+    chain 2, addresses from 1 (address 0 of each chain is its power converter, switched
+    on at open as on the lab's vest); directions are the geometric ones from the body's
+    reference point.  ids are the grid indices 0..45.
+    """
+    from aerohaptix.layoutopt import body as body_mod
+    from aerohaptix.protocol import BleCommand
+    from aerohaptix.vest import Actuator, Layout
+
+    maker = getattr(body_mod, "initial_layout", None)
+    if callable(maker):
+        return maker(body_mod.ParametricBody())
+    body = body_mod.ParametricBody()
+    grid = body_mod.initial_grid(body)
+    dirs = body_mod.geometric_direction(body, grid.positions)
+    chain_of = {"front": 0, "back": 1}
+    next_address = {0: 1, 1: 1, 2: 1}
+    acts = []
+    for i, (pos, name, region) in enumerate(zip(grid.positions, grid.names, grid.regions, strict=True)):
+        chain = chain_of.get(region, 2)
+        address = next_address[chain]
+        next_address[chain] += 1
+        acts.append(Actuator(i, chain, address, tuple(float(c) for c in dirs[i]),
+                             tuple(float(c) for c in pos), name))
+    startup = [BleCommand(c, 0, True, 1, 2) for c in (0, 1, 2)]
+    return Layout("initial-46", "v1", acts, startup, source="<initial grid>")
+
+
+def study_layout(name: str | os.PathLike[str] = "initial") -> Any:
+    """The layout a study cues: ``"initial"`` (the paper's grid) or a layout file / builtin name.
+
+    The study records body positions, so the layout must give every actuator one.
+    """
+    if str(name) == "initial":
+        layout = _initial_layout()
+    else:
+        from aerohaptix.vest import load_layout
+
+        layout = load_layout(name)
+    if layout.positions is None:
+        raise CollectError(
+            f"collect: layout {layout.name!r} has no actuator positions; the study records "
+            "body positions (use 'initial' or a layout with 'position' on every actuator)"
+        )
+    return layout
+
+
+def _participant_key(participant: str) -> int:
+    return zlib.crc32(participant.encode("utf-8"))
+
+
+def _check_participant(participant: Any) -> str:
+    if not isinstance(participant, str) or not participant.strip():
+        raise CollectError(f"collect: participant must be a non-empty string, got {participant!r}")
+    if participant != participant.strip() or any(c in participant for c in "\n\r,\"/\\\x00"):
+        raise CollectError(
+            f"collect: participant {participant!r} has outer spaces, a newline, comma, quote or slash"
+        )
+    return participant
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """The randomised order of one participant's trials, saved so a resume replays it."""
+
+    participant: str
+    layout: str
+    actuators: tuple[int, ...]
+    repetitions: int
+    seed: int
+    trials: tuple[Trial, ...]
+
+    def __len__(self) -> int:
+        return len(self.trials)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (see ``docs/collect.md``)."""
+        return {
+            "format": PLAN_FORMAT,
+            "version": _PLAN_VERSION,
+            "participant": self.participant,
+            "layout": self.layout,
+            "actuators": list(self.actuators),
+            "repetitions": self.repetitions,
+            "seed": self.seed,
+            "trials": [[t.actuator, t.repetition] for t in self.trials],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "<dict>") -> TrialPlan:
+        """Parse :meth:`to_dict` output; raises :class:`CollectError` naming source and field."""
+        if not isinstance(d, dict):
+            raise CollectError(f"{source}: expected a JSON object, got {type(d).__name__}")
+        if d.get("format") != PLAN_FORMAT:
+            raise CollectError(f"{source}: field 'format' must be {PLAN_FORMAT!r}, got {d.get('format')!r}")
+        if d.get("version") != _PLAN_VERSION:
+            raise CollectError(f"{source}: field 'version' must be {_PLAN_VERSION}, got {d.get('version')!r}")
+        try:
+            actuators = tuple(int(a) for a in d["actuators"])
+            trials = tuple(Trial(int(a), int(r)) for a, r in d["trials"])
+            plan = cls(str(d["participant"]), str(d["layout"]), actuators,
+                       int(d["repetitions"]), int(d["seed"]), trials)
+        except KeyError as exc:
+            raise CollectError(f"{source}: missing field {exc.args[0]!r}") from exc
+        except (TypeError, ValueError) as exc:
+            raise CollectError(f"{source}: malformed plan ({exc})") from exc
+        expected = sorted(Trial(a, r) for a in actuators for r in range(plan.repetitions))
+        if sorted(trials) != expected:
+            raise CollectError(
+                f"{source}: field 'trials' is not each actuator x {plan.repetitions} repetitions exactly once"
+            )
+        return plan
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write atomically (temporary file, fsync, rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(self.to_dict(), fh, indent=1)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> TrialPlan:
+        """Read a plan written by :meth:`save`."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise CollectError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from exc
+        return cls.from_dict(d, source=str(path))
+
+
+def make_plan(layout: Any, participant: str, *, repetitions: int = 5, seed: int = 0) -> TrialPlan:
+    """Shuffle every actuator x ``repetitions`` with a generator seeded by (seed, participant).
+
+    The same seed gives each participant a different but reproducible order.  No
+    actuator is cued twice in a row when the layout has more than one actuator, and
+    the k-th cue of an actuator is recorded as repetition k.
+    """
+    participant = _check_participant(participant)
+    if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+        raise CollectError(f"collect: repetitions must be an int >= 1, got {repetitions!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise CollectError(f"collect: seed must be an int >= 0, got {seed!r}")
+    ids = [int(i) for i in np.asarray(layout.ids)]
+    if not ids:
+        raise CollectError(f"collect: layout {layout.name!r} has no actuators")
+    rng = np.random.default_rng([seed, _participant_key(participant)])
+    order = np.repeat(np.array(ids), repetitions)
+    rng.shuffle(order)
+    seq = [int(a) for a in order]
+    if len(ids) > 1:
+        seq = _no_immediate_repeats(seq, rng)
+    counts: dict[int, int] = {}
+    trials = []
+    for a in seq:
+        trials.append(Trial(a, counts.get(a, 0)))
+        counts[a] = counts.get(a, 0) + 1
+    return TrialPlan(participant, str(layout.name), tuple(ids), repetitions, seed, tuple(trials))
+
+
+def _no_immediate_repeats(seq: list[int], rng: np.random.Generator) -> list[int]:
+    """Swap away back-to-back repeats, keeping the multiset (deterministic given rng)."""
+    n = len(seq)
+    for _ in range(20):
+        clean = True
+        for i in range(1, n):
+            if seq[i] != seq[i - 1]:
+                continue
+            clean = False
+            for j in rng.permutation(n):
+                j = int(j)
+                if seq[j] == seq[i]:
+                    continue
+                ok_i = (i + 1 >= n or seq[i + 1] != seq[j]) and seq[i - 1] != seq[j]
+                ok_j = (j == 0 or seq[j - 1] != seq[i] or j - 1 == i) and (
+                    j + 1 >= n or seq[j + 1] != seq[i] or j + 1 == i
+                )
+                if ok_i and ok_j:
+                    seq[i], seq[j] = seq[j], seq[i]
+                    break
+        if clean:
+            break
+    return seq
+
+
+def plan_path(out: str | os.PathLike[str], participant: str) -> Path:
+    """Where the plan of ``participant`` lives: ``<out stem>.<participant>.plan.json`` beside ``out``."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.{_check_participant(participant)}.plan.json")
+
+
+def load_or_make_plan(layout: Any, participant: str, out: str | os.PathLike[str], *,
+                      repetitions: int = 5, seed: int = 0) -> TrialPlan:
+    """The saved plan if there is one (checked against this run), else a new one, saved."""
+    path = plan_path(out, participant)
+    fresh = make_plan(layout, participant, repetitions=repetitions, seed=seed)
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fresh.save(path)
+        return fresh
+    saved = TrialPlan.load(path)
+    for name in ("participant", "layout", "actuators", "repetitions", "seed"):
+        if getattr(saved, name) != getattr(fresh, name):
+            raise CollectError(
+                f"{path}: field {name!r} is {getattr(saved, name)!r} but this run has "
+                f"{getattr(fresh, name)!r}; use another output file or the same settings"
+            )
+    return saved
+
+
+def _repair_torn_tail(path: Path) -> None:
+    """Cut a last line left half-written by a crash (text data sets end with a newline)."""
+    if path.suffix.lower() not in (".csv", ".tsv", ".txt", ""):
+        return
+    with open(path, "rb+") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        if size == 0:
+            return
+        fh.seek(size - 1)
+        if fh.read(1) == b"\n":
+            return
+        fh.seek(0)
+        data = fh.read()
+        cut = data.rfind(b"\n") + 1
+        fh.truncate(cut)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def recorded_trials(out: str | os.PathLike[str], participant: str) -> set[Trial]:
+    """The (actuator, repetition) pairs of ``participant`` already in the data set at ``out``."""
+    from aerohaptix.layoutopt import dataset
+
+    out = Path(out)
+    if not out.exists() or out.stat().st_size == 0:
+        return set()
+    _repair_torn_tail(out)
+    frame = dataset.read_dataset(out)
+    if len(frame) == 0:
+        return set()
+    mine = frame[frame["participant"].astype(str) == participant]
+    return {Trial(int(a), int(r)) for a, r in zip(mine["actuator"], mine["repetition"], strict=True)}
+
+
+class PointerLike(Protocol):
+    """What the runner needs from a pointing input (a :class:`PointingHub` is one)."""
+
+    def announce(self, state: str, index: int, total: int, completed: int, **extra: Any) -> None: ...
+    def new_trial(self) -> None: ...
+    def wait_direction(self, trial: int, timeout: float | None = None) -> PointedDirection | None: ...
+    def wait_continue(self, timeout: float | None) -> bool: ...
+
+
+@dataclass(frozen=True)
+class CollectEvent:
+    """Progress report: kind is start | cue | recorded | timeout | break | done."""
+
+    kind: str
+    completed: int
+    total: int
+    index: int | None = None
+    trial: Trial | None = None
+    row: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class CollectResult:
+    """What a run did: totals, what was already there, what is still missing."""
+
+    participant: str
+    path: Path
+    plan_path: Path
+    total: int
+    already_recorded: int
+    recorded: int
+    missing: tuple[Trial, ...] = field(default_factory=tuple)
+
+    @property
+    def complete(self) -> bool:
+        """True when every planned trial is in the data set."""
+        return not self.missing
+
+
+def run_collection(
+    vest: Any,
+    layout: Any,
+    pointer: PointerLike,
+    out: str | os.PathLike[str],
+    participant: str,
+    *,
+    repetitions: int = 5,
+    seed: int = 0,
+    settings: CollectSettings | None = None,
+    progress: Callable[[CollectEvent], None] | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+    clock: Callable[[], float] = time.time,
+) -> CollectResult:
+    """Run (or resume) one participant's study; return what was recorded.
+
+    ``vest`` is an open :class:`~aerohaptix.vest.Vest` for ``layout`` (any transport);
+    ``pointer`` gives the directions; ``out`` is the data set (rows as in
+    :data:`aerohaptix.layoutopt.dataset.COLUMNS`: the actuator's body position x, y, z
+    and the direction pointed at as theta, phi; ``time`` is the wall-clock time of the
+    answer, seconds since the epoch).  Each row is appended with fsync before the next
+    cue.  Exceptions (including KeyboardInterrupt) propagate after the vest is stopped;
+    run again to resume.
+    """
+    from aerohaptix.layoutopt import dataset
+
+    settings = settings or CollectSettings()
+    participant = _check_participant(participant)
+    out = Path(out)
+    if out.suffix.lower() != ".csv":
+        raise CollectError(f"collect: {out}: the study writes CSV (one fsynced line per trial); use a .csv path")
+    positions = getattr(layout, "positions", None)
+    if positions is None:
+        raise CollectError(
+            f"collect: layout {layout.name!r} has no actuator positions; the study records "
+            "body positions (use the initial grid or a layout with 'position' on every actuator)"
+        )
+    positions = np.asarray(positions, dtype=float)
+    ids = [int(i) for i in np.asarray(layout.ids)]
+    position_of = {a: tuple(float(c) for c in positions[k]) for k, a in enumerate(ids)}
+
+    plan = load_or_make_plan(layout, participant, out, repetitions=repetitions, seed=seed)
+    done = recorded_trials(out, participant)
+    planned = set(plan.trials)
+    extra = done - planned
+    if extra:
+        first = min(extra)
+        raise CollectError(
+            f"{out}: participant {participant!r} has recorded actuator {first.actuator} "
+            f"repetition {first.repetition}, which is not in the plan {plan_path(out, participant)}"
+        )
+    total = len(plan)
+    already = len(done)
+    completed = already
+    recorded = 0
+    report = progress or (lambda _event: None)
+    queue_: list[tuple[int, Trial, int]] = [
+        (i, t, 0) for i, t in enumerate(plan.trials) if t not in done
+    ]
+    report(CollectEvent("start", completed, total))
+    since_break = 0
+    missing: list[Trial] = []
+
+    try:
+        while queue_:
+            index, trial, attempts = queue_.pop(0)
+            if settings.break_every and since_break >= settings.break_every:
+                since_break = 0
+                pointer.announce("break", index, total, completed, remaining_s=settings.break_s)
+                report(CollectEvent("break", completed, total, index, trial))
+                pointer.wait_continue(settings.break_s)
+            extra_info = {"actuator": trial.actuator} if settings.reveal_actuator else {}
+            pointer.new_trial()
+            pointer.announce("vibrating", index, total, completed, **extra_info)
+            report(CollectEvent("cue", completed, total, index, trial))
+            try:
+                vest.set({trial.actuator: settings.level}, freq=settings.frequency)
+                sleep(settings.duration_s)
+            finally:
+                vest.stop_all()
+            pointer.announce("waiting", index, total, completed, **extra_info)
+            answer = pointer.wait_direction(index, settings.response_timeout_s)
+            if answer is None and getattr(pointer, "closed", False):
+                raise CollectStopped(
+                    f"collect: the pointing input closed during trial {index + 1}/{total}; "
+                    "run again to resume"
+                )
+            if answer is None:
+                report(CollectEvent("timeout", completed, total, index, trial))
+                if settings.on_timeout == "abort":
+                    raise CollectTimeout(
+                        f"collect: no direction for trial {index + 1}/{total} within "
+                        f"{settings.response_timeout_s} s"
+                    )
+                if settings.on_timeout == "defer" and attempts + 1 < settings.max_attempts:
+                    queue_.append((index, trial, attempts + 1))
+                else:
+                    missing.append(trial)
+                continue
+            x, y, z = position_of[trial.actuator]
+            row = {
+                "participant": participant,
+                "actuator": trial.actuator,
+                "repetition": trial.repetition,
+                "x": x, "y": y, "z": z,
+                "theta": float(answer.theta),
+                "phi": float(answer.phi),
+                "time": float(clock()),
+            }
+            dataset.append_row(out, row)
+            completed += 1
+            recorded += 1
+            since_break += 1
+            report(CollectEvent("recorded", completed, total, index, trial, row))
+            if queue_ and settings.gap_s:
+                sleep(settings.gap_s)
+        pointer.announce("done", total, total, completed)
+    finally:
+        vest.stop_all()
+    report(CollectEvent("done", completed, total))
+    return CollectResult(participant, out, plan_path(out, participant), total, already, recorded,
+                         tuple(missing))
+
+
+def remaining_trials(plan: TrialPlan, recorded: Iterable[Trial]) -> list[Trial]:
+    """The plan's trials not yet recorded, in plan order (what a resume will play)."""
+    done = set(recorded)
+    return [t for t in plan.trials if t not in done]

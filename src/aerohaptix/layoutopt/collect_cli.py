@@ -1,0 +1,158 @@
+"""``aerohaptix layout collect``: run (or resume) the perceptual study for one participant.
+
+Mounted by :mod:`aerohaptix.layoutopt.cli`.  The command opens the vest over the
+chosen transport, starts the pointing input (browser page, WebSocket stream or UDP
+stream), and runs :func:`aerohaptix.layoutopt.collect.run_collection` with a rich
+progress bar.  Errors surface as one line through :func:`aerohaptix.cli.main`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import webbrowser
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["POINTERS", "collect"]
+
+POINTERS = ("browser", "websocket", "udp")
+_TRANSPORTS = ("virtual", "ble", "serial")
+
+
+def _make_vest(layout: Any, transport: str, port: str | None, ble_name: str | None,
+               ble_address: str | None) -> Any:
+    from aerohaptix.layoutopt.collect import CollectError
+    from aerohaptix.vest import Vest, make_transport
+
+    if transport not in _TRANSPORTS:
+        raise CollectError(f"--transport must be one of {', '.join(_TRANSPORTS)}, got {transport!r}")
+    if transport == "virtual":
+        tr = make_transport("virtual", layout=layout)
+    elif transport == "serial":
+        if not port:
+            raise CollectError("--transport serial needs --port (a device path or pyserial URL)")
+        tr = make_transport("serial", port=port)
+    else:
+        options: dict[str, Any] = {}
+        if ble_address:
+            options["address"] = ble_address
+        if ble_name:
+            options["name"] = ble_name
+        tr = make_transport("ble", **options)
+    return Vest(layout, tr)
+
+
+def collect(
+    participant: Annotated[str, typer.Option("--participant", "-p", help="Participant id (e.g. P01).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Data set (.csv): appended trial by trial; "
+                                      "the plan is saved beside it.")],
+    layout: Annotated[str, typer.Option(help="'initial' (the paper's 46-actuator grid) or a layout "
+                                        "file / builtin name with actuator positions.")] = "initial",
+    transport: Annotated[str, typer.Option(help="virtual | ble | serial.")] = "virtual",
+    port: Annotated[str | None, typer.Option(help="Serial device for --transport serial.")] = None,
+    ble_name: Annotated[str | None, typer.Option(help="BLE device name (default: the vest's).")] = None,
+    ble_address: Annotated[str | None, typer.Option(help="BLE device address.")] = None,
+    repetitions: Annotated[int, typer.Option(min=1, help="Cues per actuator.")] = 5,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the trial order (with the participant id).")] = 0,
+    pointer: Annotated[str, typer.Option(help="browser (open the page) | websocket (page and stream, "
+                                         "no browser) | udp (JSON datagrams).")] = "browser",
+    host: Annotated[str, typer.Option(help="Interface to listen on (loopback by default).")] = "127.0.0.1",
+    http_port: Annotated[int, typer.Option(help="Port of the page and WebSocket (/ws).")] = 8765,
+    udp_port: Annotated[int, typer.Option(help="UDP port for --pointer udp.")] = 8766,
+    allow_remote: Annotated[bool, typer.Option(help="Allow a non-loopback --host.")] = False,
+    open_browser: Annotated[bool, typer.Option("--open/--no-open", help="Open the page in a browser "
+                                               "(--pointer browser).")] = True,
+    level: Annotated[int, typer.Option(min=0, max=15, help="Cue intensity level 0..15.")] = 12,
+    frequency: Annotated[int | None, typer.Option(min=0, max=7, help="Cue frequency index 0..7 "
+                                                  "(default: the vest's).")] = None,
+    duration: Annotated[float, typer.Option(help="Cue duration, s.")] = 1.0,
+    gap: Annotated[float, typer.Option(help="Pause after an answer, s.")] = 0.5,
+    timeout: Annotated[float | None, typer.Option(help="Seconds to wait for a direction (default: "
+                                                  "forever).")] = None,
+    on_timeout: Annotated[str, typer.Option(help="defer | skip | abort.")] = "defer",
+    break_every: Annotated[int, typer.Option(min=0, help="Break after this many trials (0: none).")] = 46,
+    break_seconds: Annotated[float, typer.Option(help="Break length, s ('continue' ends it early).")] = 60.0,
+) -> None:
+    """Run the perceptual study for one participant: cue each actuator, record the direction felt.
+
+    Every answer is saved before the next cue; run the same command again to resume.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from aerohaptix.layoutopt.collect import (
+        CollectError,
+        CollectEvent,
+        CollectSettings,
+        load_or_make_plan,
+        run_collection,
+        study_layout,
+    )
+    from aerohaptix.layoutopt.pointing import PointingHub, PointingServer, UdpPointer
+
+    if pointer not in POINTERS:
+        raise CollectError(f"--pointer must be one of {', '.join(POINTERS)}, got {pointer!r}")
+    settings = CollectSettings(level=level, frequency=frequency, duration_s=duration, gap_s=gap,
+                               response_timeout_s=timeout, on_timeout=on_timeout,
+                               break_every=break_every, break_s=break_seconds)
+    lay = study_layout(layout)
+    if out.suffix.lower() != ".csv":
+        raise CollectError(f"--out {out}: the study writes CSV (one fsynced line per trial); use a .csv path")
+    load_or_make_plan(lay, participant, out, repetitions=repetitions, seed=seed)  # fail early
+    console = Console(stderr=True, soft_wrap=True)
+    hub = PointingHub()
+    with contextlib.ExitStack() as stack:
+        if pointer == "udp":
+            udp = stack.enter_context(UdpPointer(hub, host, udp_port, allow_remote=allow_remote))
+            console.print(f"pointing: UDP JSON on {udp.host}:{udp.port} (send {{\"type\": \"hello\"}} "
+                          "to receive the trial state)")
+        else:
+            server = stack.enter_context(PointingServer(hub, host, http_port, allow_remote=allow_remote))
+            console.print(f"pointing page: {server.url}   stream: {server.ws_url}")
+            if pointer == "browser" and open_browser:
+                with contextlib.suppress(Exception):
+                    webbrowser.open(server.url)
+        stack.callback(hub.close)
+        vest = stack.enter_context(_make_vest(lay, transport, port, ble_name, ble_address))
+
+        progress = Progress(TextColumn("[bold]{task.fields[participant]}"), BarColumn(),
+                            MofNCompleteColumn(), TextColumn("{task.fields[note]}"),
+                            TimeElapsedColumn(), console=console, transient=False)
+        task = progress.add_task("collect", total=None, participant=participant, note="")
+        state = {"completed": 0, "total": 0}
+
+        def on_event(ev: CollectEvent) -> None:
+            state["completed"], state["total"] = ev.completed, ev.total
+            notes = {"start": "resuming" if ev.completed else "starting", "cue": "cue",
+                     "recorded": "", "timeout": "no answer (timeout)", "break": "break",
+                     "done": "done"}
+            progress.update(task, total=ev.total, completed=ev.completed, note=notes.get(ev.kind, ""))
+
+        try:
+            with progress:
+                result = run_collection(vest, lay, hub, out, participant, repetitions=repetitions,
+                                        seed=seed, settings=settings, progress=on_event)
+        except KeyboardInterrupt:
+            console.print(f"stopped: {state['completed']} of {state['total']} trials recorded in {out}; "
+                          "run the same command again to resume")
+            raise
+    if result.complete:
+        console.print(f"done: {result.total} trials of {participant} in {out} "
+                      f"({result.recorded} new, {result.already_recorded} from before)")
+    else:
+        console.print(f"incomplete: {len(result.missing)} of {result.total} trials got no answer; "
+                      "run the same command again to play them")
+        raise typer.Exit(1)
+
+
+if __name__ == "__main__":  # pragma: no cover - for running this command alone
+    _app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    _app.command()(collect)
+    try:
+        _app()
+    except (ValueError, OSError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2 if isinstance(exc, ValueError) else 1)
