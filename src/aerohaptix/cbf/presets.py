@@ -1,0 +1,96 @@
+"""Named parameter sets: ``paper`` (the authors' behaviour, exactly) and ``default``.
+
+A :class:`Preset` holds every constant of the rendering pipeline, including the
+ones the scene uses to build its barriers (``margin``, ``plane_offset``, exponents,
+barrier form), so that ``sim`` can build preset-dependent obstacles.  The
+differences between the two presets are listed in ``docs/cbf.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from aerohaptix.cbf.barriers import CBFError
+from aerohaptix.cbf.dynamics import Bounds
+
+__all__ = ["DEFAULT", "PAPER", "PRESETS", "Preset", "get_preset"]
+
+
+@dataclass(frozen=True, slots=True)
+class Preset:
+    """Every constant of MultiCBF / the global CBF (see docs/cbf.md for each field)."""
+
+    name: str
+    # Exponential CBF gains and the in-range test.
+    k1: float = 6.0
+    k2: float = 6.0
+    sensing_range: float = 5.0  # in range: |q - c| < mean(a) + sensing_range
+    bounds: Bounds | None = None
+    # Barrier construction (used by the scene's to_cbf()).
+    margin: float = 0.717  # added to every semi-axis / radius (m)
+    plane_offset: float = 1.0  # planes moved this far into the safe side (m)
+    cube_exponent: int = 4
+    sphere_exponent: int = 2
+    cylinder_exponent: int = 2
+    barrier_form: str = "power"  # "power" (authors) or "pnorm"
+    cover_corners: bool = False  # scale cube semi-axes by 3^(1/n) to enclose corners
+    # MultiCBF rendering.
+    direction: str = "center"  # "center" (authors) or "nearest" (-grad h)
+    ties: str = "all"  # "all": every actuator tied for the best dot product; "first"
+    tie_tol: float = 1e-9
+    combine: str = "last"  # obstacles sharing an actuator: "last" writer, "max", "sum"
+    max_active: int | None = 2  # keep only this many strongest actuators (None: all)
+    gate: bool = True  # render only when the global QP changed the input
+    k_v: float = 3.0  # level gain: level = quantize(k_v |u_safe_i - u_ref|)
+    quantize: str = "floor"  # "floor" (authors), "round" or "ceil"
+    deadband: float = 0.0  # |u_safe_i - u_ref| at or below this never renders
+    min_level: int = 1  # levels below this are off
+    infeasible_level: int | None = None  # level for an obstacle with no safe input (None: formula)
+    frequency: int = 2
+    # Global QP and force feedback.
+    slack_weight: float = 1e4
+    force_gain: float = 2.0
+    force_axes: str = "paper"  # "paper": Falcon (right, up, -forward); "body": FLU
+    force_limit: float | None = None
+
+    def replace(self, **changes: Any) -> Preset:
+        """A copy with some fields changed (unknown names raise CBFError)."""
+        names = {f.name for f in fields(self)}
+        unknown = set(changes) - names
+        if unknown:
+            raise CBFError(f"unknown preset field(s) {sorted(unknown)}", field="preset", value=sorted(unknown))
+        return replace(self, **changes)
+
+
+PAPER = Preset(name="paper")
+"""The authors' code, exactly (authors-implementation.md)."""
+
+DEFAULT = Preset(
+    name="default",
+    barrier_form="pnorm",
+    cover_corners=True,
+    direction="nearest",
+    combine="max",
+    max_active=4,
+    gate=False,
+    quantize="ceil",
+    deadband=0.05,
+    infeasible_level=15,
+    force_axes="body",
+    force_limit=8.9,
+)
+"""Project defaults: the differences from ``paper`` are listed in docs/cbf.md."""
+
+PRESETS: dict[str, Preset] = {"paper": PAPER, "default": DEFAULT}
+
+
+def get_preset(preset: str | Preset) -> Preset:
+    """The preset named ``preset`` (``"paper"`` or ``"default"``), or ``preset`` itself."""
+    if isinstance(preset, Preset):
+        return preset
+    try:
+        return PRESETS[preset]
+    except (KeyError, TypeError) as err:
+        raise CBFError(f"unknown preset; choose one of {sorted(PRESETS)}", field="preset", value=preset) from err
+
