@@ -1,0 +1,160 @@
+"""``aerohaptix sim``: single simulated trials and scene files from the command line.
+
+* ``aerohaptix sim run`` - one trial, every option on the command line;
+* ``aerohaptix sim scene generate | convert | check`` - make, convert and check
+  scene files (authors' JSON lines or the native JSON).
+
+Imports stay light (no torch, bleak or trimesh); the simulation loads on use.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+__all__ = ["app"]
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="Simulated flights: scenes and single trials.")
+scene_app = typer.Typer(no_args_is_help=True, add_completion=False, help="Generate, convert and check scene files.")
+app.add_typer(scene_app, name="scene")
+
+
+def _parse_params(items: list[str]) -> dict[str, float]:
+    from aerohaptix.sim.pilot import OperatorParams
+
+    names = {f.name for f in fields(OperatorParams)}
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise typer.BadParameter(f"expected NAME=VALUE, got {item!r}", param_hint="--param")
+        k, v = item.split("=", 1)
+        k = k.strip().replace("-", "_")
+        if k not in names:
+            raise typer.BadParameter(f"unknown operator parameter {k!r}; known: {', '.join(sorted(names))}",
+                                     param_hint="--param")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise typer.BadParameter(f"{k}: expected a number, got {v!r}", param_hint="--param") from None
+    return out
+
+
+@app.command("run")
+def run(
+    direction: Annotated[str, typer.Option(help="Flying direction: forward, right or upward.")] = "forward",
+    condition: Annotated[str, typer.Option(help="NA, FSC, VSC, or the assisted FSA, VSA.")] = "VSC",
+    scene_file: Annotated[Path | None, typer.Option("--scene", help="Scene file (.json native, else the authors' JSON lines); default: generate one.")] = None,
+    scene_seed: Annotated[int, typer.Option(help="Seed of the generated scene.")] = 0,
+    n_obstacles: Annotated[int, typer.Option(help="Obstacles in a generated scene.")] = 15,
+    participant: Annotated[int, typer.Option(help="Seed of the simulated participant's parameters.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the trial's random processes (perception and motor noise).")] = 0,
+    param: Annotated[list[str] | None, typer.Option("--param", help="Override an operator parameter, NAME=VALUE (repeatable), e.g. cruise_speed=3.")] = None,
+    preset: Annotated[str, typer.Option(help="CBF preset: paper or default.")] = "paper",
+    frame_rate: Annotated[float, typer.Option(help="Frames per second.")] = 50.0,
+    substeps: Annotated[int, typer.Option(help="Integration sub-steps per frame.")] = 2,
+    max_time: Annotated[float, typer.Option(help="Give up after this many seconds of flight.")] = 120.0,
+    radius: Annotated[float, typer.Option(help="Vehicle collision radius (m).")] = 0.3,
+    tau: Annotated[float, typer.Option(help="Velocity tracking time constant (s).")] = 0.25,
+    max_speed: Annotated[float, typer.Option(help="Speed limit (m/s).")] = 5.0,
+    fov: Annotated[float, typer.Option(help="Camera horizontal field of view (deg).")] = 90.0,
+    camera_range: Annotated[float, typer.Option(help="Camera range (m).")] = 40.0,
+    occlusion: Annotated[bool, typer.Option(help="Hide obstacles behind other obstacles.")] = False,
+    layout: Annotated[str, typer.Option(help="Vest layout: built-in name or layout file.")] = "aerohaptix-32",
+    vest_mode: Annotated[str, typer.Option(help="Virtual vest timing: ble (Bluetooth + chains) or chain.")] = "ble",
+    log: Annotated[Path | None, typer.Option(help="Write the per-frame log here (Parquet, or CSV with --csv).")] = None,
+    csv: Annotated[bool, typer.Option("--csv", help="Write the log as CSV.")] = False,
+    report: Annotated[Path | None, typer.Option(help="Write an HTML report of this flight into this folder.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
+) -> None:
+    """Fly one simulated trial and print its metrics."""
+    from aerohaptix.sim.pilot import sample_operator
+    from aerohaptix.sim.scene import GeneratorConfig, generate_scene
+    from aerohaptix.sim.scenefile import load_scene
+    from aerohaptix.sim.trial import run_trial
+    from aerohaptix.sim.world import CameraParams, VehicleParams
+
+    if scene_file is not None:
+        scene = load_scene(scene_file)
+    else:
+        scene = generate_scene(direction, scene_seed, config=GeneratorConfig(n_obstacles=n_obstacles))
+    op = sample_operator(participant)
+    overrides = _parse_params(param or [])
+    if overrides:
+        op = replace(op, **overrides)
+    res = run_trial(
+        scene, condition, op, seed=seed, preset=preset, frame_rate=frame_rate, substeps=substeps,
+        max_time=max_time, vehicle=VehicleParams(radius=radius, tau=tau, max_speed=max_speed),
+        camera=CameraParams(fov_deg=fov, range=camera_range, occlusion=occlusion), layout=layout,
+        vest_mode=vest_mode,
+    )
+    if log is not None:
+        res.save_log(log, csv=csv)
+    if report is not None:
+        from aerohaptix.sim.report import write_report
+
+        written = write_report([res], report, title=f"aerohaptix sim run: {scene.direction} {condition}")
+        typer.echo(f"report: {written['html']}", err=as_json)
+    m = dict(res.metrics)
+    if as_json:
+        typer.echo(json.dumps({"scene": scene.name, "condition": condition, "metrics": m,
+                               "frames_per_second": res.frames_per_second}, indent=2))
+        return
+    typer.echo(f"{scene.name} {condition}: {res.frames} frames in {res.wall_seconds:.2f} s "
+               f"({res.frames_per_second:.0f} frames/s)")
+    for k, v in m.items():
+        typer.echo(f"  {k:20s} {v:.3f}" if isinstance(v, float) else f"  {k:20s} {v}")
+
+
+@scene_app.command("generate")
+def scene_generate(
+    out: Annotated[Path, typer.Argument(help="Output file: .json (native) or .jsonl/.txt (authors' format).")],
+    direction: Annotated[str, typer.Option(help="forward, right or upward.")] = "forward",
+    seed: Annotated[int, typer.Option(help="Scene seed.")] = 0,
+    n_obstacles: Annotated[int, typer.Option(help="Number of obstacles.")] = 15,
+    clearance: Annotated[float, typer.Option(help="Radius of the ball that must fit through (m).")] = 0.6,
+    fmt: Annotated[str, typer.Option("--format", help="auto (by suffix), native or authors.")] = "auto",
+) -> None:
+    """Generate a seeded tunnel scene and write it."""
+    from aerohaptix.sim.scene import GeneratorConfig, generate_scene
+    from aerohaptix.sim.scenefile import save_scene
+
+    scene = generate_scene(direction, seed, config=GeneratorConfig(n_obstacles=n_obstacles, path_clearance=clearance))
+    save_scene(scene, out, fmt=fmt)
+    typer.echo(f"wrote {out} ({scene.name}: {len(scene.obstacles)} obstacles)")
+
+
+@scene_app.command("convert")
+def scene_convert(
+    src: Annotated[Path, typer.Argument(help="Input scene file.")],
+    dst: Annotated[Path, typer.Argument(help="Output scene file.")],
+    direction: Annotated[str | None, typer.Option(help="Flying direction if the file has no walls.")] = None,
+) -> None:
+    """Convert between the authors' JSON-lines format and the native JSON format (by suffix)."""
+    from aerohaptix.sim.scenefile import load_scene, save_scene
+
+    scene = load_scene(src, direction=direction)
+    save_scene(scene, dst)
+    typer.echo(f"wrote {dst} ({scene.direction}, {len(scene.obstacles)} obstacles)")
+
+
+@scene_app.command("check")
+def scene_check(
+    path: Annotated[Path, typer.Argument(help="Scene file to check.")],
+    clearance: Annotated[float, typer.Option(help="Radius of the ball that must fit through (m).")] = 0.6,
+) -> None:
+    """Check a scene: obstacles inside, not overlapping, a free path from start to end."""
+    from aerohaptix.sim.scene import validate_scene
+    from aerohaptix.sim.scenefile import load_scene
+
+    scene = load_scene(path)
+    problems = validate_scene(scene, path_clearance=clearance)
+    if problems:
+        for p in problems:
+            typer.echo(f"problem: {p}", err=True)
+        raise typer.Exit(1)
+    typer.echo(f"{path}: valid {scene.direction} scene with {len(scene.obstacles)} obstacles")

@@ -1,0 +1,99 @@
+"""Per-trial metrics, computed as the authors computed them (pure, no I/O).
+
+* Cropping: from the first frame with a non-zero command to the first frame past
+  the goal (``goal`` metres along the tunnel); a flight that never gets there is
+  cropped at its last frame and reported with ``completed = False``.
+* Distance travelled: sum of |delta q| over the cropped frames.
+* Collision events: a collided frame starts a new event when it is the first,
+  when more than ``gap`` seconds (1 s) passed since the previous collided frame,
+  or when the collided object changed.  Collided frames are counted too.
+* Input disagreement: mean over the cropped frames of |u_safe - u_ref| of the
+  global CBF, in every condition (NA included).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["METRIC_NAMES", "compute_metrics", "count_collision_events", "crop_indices"]
+
+METRIC_NAMES: tuple[str, ...] = (
+    "distance_m",
+    "duration_s",
+    "collision_events",
+    "collided_frames",
+    "input_disagreement",
+    "mean_speed_mps",
+    "completed",
+    "frames",
+)
+
+
+def count_collision_events(
+    t: Sequence[float], collided: Sequence[bool], object_id: Sequence[int], gap: float = 1.0
+) -> int:
+    """Count collision events in a frame sequence (authors' rule; times in seconds)."""
+    t = np.asarray(t, dtype=float)
+    collided = np.asarray(collided, dtype=bool)
+    obj = np.asarray(object_id)
+    if not (len(t) == len(collided) == len(obj)):
+        raise ValueError(
+            f"count_collision_events: t, collided and object_id need equal lengths, "
+            f"got {len(t)}, {len(collided)}, {len(obj)}"
+        )
+    idx = np.nonzero(collided)[0]
+    if len(idx) == 0:
+        return 0
+    tc = t[idx]
+    oc = obj[idx]
+    new = np.ones(len(idx), dtype=bool)
+    new[1:] = (np.diff(tc) > gap) | (oc[1:] != oc[:-1])
+    return int(new.sum())
+
+
+def crop_indices(along: np.ndarray, command_norm: np.ndarray, goal: float = 50.0) -> tuple[int, int, bool]:
+    """(first, last) frame indices of the cropped flight (inclusive) and whether it reached the goal."""
+    along = np.asarray(along, dtype=float)
+    nz = np.nonzero(np.asarray(command_norm) > 0)[0]
+    if len(nz) == 0 or len(along) == 0:
+        return 0, max(len(along) - 1, 0), False
+    first = int(nz[0])
+    past = np.nonzero(along[first:] > goal)[0]
+    if len(past):
+        return first, first + int(past[0]), True
+    return first, len(along) - 1, False
+
+
+def compute_metrics(log: pd.DataFrame, goal: float = 50.0, gap: float = 1.0) -> dict[str, float | int | bool]:
+    """Metrics of one trial from its per-frame log (columns as written by ``run_trial``)."""
+    need = ["t", "qx", "qy", "qz", "along", "vcmd_x", "vcmd_y", "vcmd_z", "collided", "collision_object",
+            "u_ref_x", "u_ref_y", "u_ref_z", "u_safe_x", "u_safe_y", "u_safe_z"]
+    missing = [c for c in need if c not in log.columns]
+    if missing:
+        raise ValueError(f"compute_metrics: log lacks columns {missing}")
+    cmd = np.linalg.norm(log[["vcmd_x", "vcmd_y", "vcmd_z"]].to_numpy(), axis=1)
+    if "yaw_input" in log.columns:
+        cmd = cmd + np.abs(log["yaw_input"].to_numpy()) * (np.abs(log["yaw_input"].to_numpy()) > 0.3)
+    first, last, done = crop_indices(log["along"].to_numpy(), cmd, goal)
+    sl = slice(first, last + 1)
+    q = log[["qx", "qy", "qz"]].to_numpy()[sl]
+    t = log["t"].to_numpy()[sl]
+    dist = float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum()) if len(q) > 1 else 0.0
+    dur = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    col = log["collided"].to_numpy()[sl]
+    obj = log["collision_object"].to_numpy()[sl]
+    du = log[["u_safe_x", "u_safe_y", "u_safe_z"]].to_numpy()[sl] - log[["u_ref_x", "u_ref_y", "u_ref_z"]].to_numpy()[sl]
+    dis = float(np.linalg.norm(du, axis=1).mean()) if len(du) else 0.0
+    return {
+        "distance_m": dist,
+        "duration_s": dur,
+        "collision_events": count_collision_events(t, col, obj, gap),
+        "collided_frames": int(np.count_nonzero(col)),
+        "input_disagreement": dis,
+        "mean_speed_mps": dist / dur if dur > 0 else 0.0,
+        "completed": bool(done),
+        "frames": int(last - first + 1),
+    }

@@ -1,0 +1,434 @@
+"""Simulated operators: a parameterised person flying the drone with a gamepad or a Falcon.
+
+The model (documented with its sources in docs/sim.md) has four parts:
+
+1. **Route following.**  The person aims along the tunnel at a preferred
+   ``cruise_speed`` and keeps towards the tunnel's centre line
+   (``centering_gain``).
+2. **Vision.**  They know only obstacles the front camera has shown: an obstacle
+   enters their picture ``visual_rt`` seconds after it first comes into view, at
+   a position misjudged in depth by a Weber fraction ``depth_weber`` (drawn once
+   per sighting), and is forgotten ``memory`` seconds after it was last seen.
+   Known obstacles ahead on their path push the command sideways, away from the
+   obstacle, with a strength that decays exponentially with distance (the
+   obstacle term of Fajen & Warren's steering dynamics, in velocity form), and
+   make them slow down when they block the way.
+3. **Touch.**  Through the vest they feel each actuator that vibrates,
+   ``tactile_rt`` seconds late, in a direction perceived with the noise the paper
+   measured (theta SD 0.18 rad, phi SD 0.53 rad; drawn at each vibration onset),
+   and steer away from it in proportion to its level (``tactile_gain`` m/s at
+   level 15).
+4. **Force (FSC).**  The Falcon's force displaces the hand-held stick through the
+   hand-arm compliance ``1 / hand_stiffness``; after ``force_rt`` the person
+   resists a fraction ``resist`` of it.  The position maps to a velocity as the
+   authors' Falcon client did (100 m/s per metre, so 5 cm gives 5 m/s).
+
+Two plain behaviours keep the person from freezing: bumping into an obstacle
+makes it known (felt, not seen), and when the drone has made less than 0.3 m of
+progress in 1.5 s the person searches sideways in a random direction for 2 s
+(dropping centring and obstacle steering meanwhile).
+
+A small signal-dependent motor noise (``motor_noise`` of the command's size)
+is added to the stick.  Every random draw comes from the operator's own seeded
+generator.  The parameters are drawn per simulated participant by
+:func:`sample_operator` from ranges taken from the human-factors literature;
+they are never fitted to the paper's results.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from aerohaptix.sim.scene import KINDS, Scene, SceneError
+
+__all__ = [
+    "OperatorCommand",
+    "OperatorParams",
+    "Observation",
+    "SimulatedOperator",
+    "sample_operator",
+]
+
+STICK_SPEED = 5.0  # m/s at full deflection (the authors' gamepad mapping)
+FALCON_GAIN = 100.0  # m/s per metre of Falcon travel (the authors' client)
+FALCON_TRAVEL = 0.05  # m, the Falcon's usable half travel
+
+
+@dataclass(frozen=True)
+class OperatorParams:
+    """Parameters of one simulated participant (SI units; sources in docs/sim.md)."""
+
+    cruise_speed: float = 2.5  # m/s preferred speed along the tunnel (task choice)
+    lookahead: float = 2.5  # s of travel within which obstacles are avoided
+    centering_gain: float = 0.6  # 1/s pull towards the tunnel centre line
+    avoid_gain: float = 2.5  # 1/s per metre of missing clearance
+    clearance: float = 0.7  # m wanted between the drone's centre and an obstacle's surface
+    visual_rt: float = 0.25  # s visual reaction time
+    depth_weber: float = 0.1  # relative SD of judged distance
+    memory: float = 4.0  # s an unseen obstacle stays remembered
+    tactile_rt: float = 0.2  # s tactile reaction time
+    theta_sd: float = 0.18  # rad, perceived polar angle SD (paper)
+    phi_sd: float = 0.53  # rad, perceived azimuth SD (paper)
+    tactile_gain: float = 2.0  # m/s of steering away at level 15
+    hand_stiffness: float = 300.0  # N/m hand-arm stiffness holding the stick
+    resist: float = 0.5  # fraction of the device force resisted after force_rt
+    force_rt: float = 0.15  # s until the person reacts to a force
+    motor_noise: float = 0.05  # signal-dependent stick noise (fraction of the command)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise SceneError(f"operator.{f.name}: expected a finite number >= 0, got {v!r}")
+        if self.cruise_speed <= 0 or self.cruise_speed > STICK_SPEED:
+            raise SceneError(f"operator.cruise_speed: expected 0 < v <= 5 m/s, got {self.cruise_speed!r}")
+        if self.resist > 1:
+            raise SceneError(f"operator.resist: expected 0..1, got {self.resist!r}")
+        if self.hand_stiffness <= 0:
+            raise SceneError(f"operator.hand_stiffness: expected > 0, got {self.hand_stiffness!r}")
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def _trunc(rng: np.random.Generator, mean: float, sd: float, lo: float, hi: float) -> float:
+    return float(np.clip(rng.normal(mean, sd), lo, hi))
+
+
+def sample_operator(seed: int | np.random.Generator = 0) -> OperatorParams:
+    """Draw one simulated participant's parameters (ranges and sources: docs/sim.md)."""
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    return OperatorParams(
+        cruise_speed=_trunc(rng, 2.5, 0.4, 1.5, 3.5),
+        lookahead=_trunc(rng, 2.5, 0.4, 1.5, 3.5),
+        centering_gain=_trunc(rng, 0.6, 0.15, 0.2, 1.0),
+        avoid_gain=_trunc(rng, 2.5, 0.5, 1.0, 4.0),
+        clearance=_trunc(rng, 0.7, 0.1, 0.45, 1.0),
+        visual_rt=_trunc(rng, 0.25, 0.04, 0.18, 0.4),
+        depth_weber=_trunc(rng, 0.1, 0.03, 0.03, 0.2),
+        memory=float(rng.uniform(2.0, 6.0)),
+        tactile_rt=_trunc(rng, 0.2, 0.03, 0.13, 0.3),
+        theta_sd=0.18,
+        phi_sd=0.53,
+        tactile_gain=_trunc(rng, 2.0, 0.4, 1.0, 3.0),
+        hand_stiffness=_trunc(rng, 300.0, 80.0, 120.0, 600.0),
+        resist=float(rng.uniform(0.3, 0.7)),
+        force_rt=_trunc(rng, 0.15, 0.03, 0.08, 0.25),
+        motor_noise=_trunc(rng, 0.05, 0.015, 0.01, 0.1),
+    )
+
+
+@dataclass
+class Observation:
+    """What the person can use in one frame.
+
+    ``t`` (s), own position ``q`` and velocity ``v`` (world; the camera view
+    conveys them), ``yaw``; ``visible`` (N,) bool: obstacles on the camera
+    image; ``levels`` (n_actuators,) what the vest is doing now (or None);
+    ``force`` (3,) the Falcon's force in its frame (right, up, back), N (or None);
+    ``contact``: index (scene order) of the obstacle the drone bumped into last
+    frame, or None (a bump tells the person something is there).
+    """
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    yaw: float
+    visible: np.ndarray
+    levels: np.ndarray | None = None
+    force: np.ndarray | None = None
+    contact: int | None = None
+
+
+@dataclass
+class OperatorCommand:
+    """The input device's output: body-frame velocity command (m/s, FLU) and yaw stick (-1..1)."""
+
+    v_cmd: np.ndarray
+    yaw_input: float = 0.0
+
+
+class SimulatedOperator:
+    """A simulated participant; :meth:`act` maps an :class:`Observation` to a command.
+
+    ``device`` is ``"gamepad"`` (NA, VSC) or ``"falcon"`` (FSC: the force moves the
+    stick).  ``directions`` are the vest's actuator directions (body frame) or
+    None without a vest.
+    """
+
+    def __init__(
+        self,
+        params: OperatorParams | None = None,
+        *,
+        seed: int | np.random.Generator = 0,
+        device: str = "gamepad",
+        directions: np.ndarray | None = None,
+        frame_rate: float = 50.0,
+    ) -> None:
+        if device not in ("gamepad", "falcon"):
+            raise SceneError(f"device: expected 'gamepad' or 'falcon', got {device!r}")
+        self.params = params or OperatorParams()
+        self.device = device
+        self.directions = None if directions is None else np.asarray(directions, dtype=float)
+        self.frame_rate = float(frame_rate)
+        self._seed = seed
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self._scene: Scene | None = None
+
+    # ------------------------------------------------------------------ setup
+    def reset(self, scene: Scene, *, seed: int | np.random.Generator | None = None) -> None:
+        """Start a new flight in ``scene`` (forget everything seen and felt)."""
+        if seed is not None:
+            self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        p = self.params
+        self._scene = scene
+        t = scene.tunnel
+        self._axis = t.axis
+        self._sign = float(t.sign)
+        self._cross = t.cross_axes()
+        lo, hi = t.bounds
+        self._mid = [0.5 * (float(lo[k]) + float(hi[k])) for k in range(3)]
+        # per obstacle: kind code, centre, half extents, axis (plain floats: this runs every frame)
+        self._obs = [
+            (KINDS.index(o.kind), tuple(o.center), tuple(o.half_extents), o.axis) for o in scene.obstacles
+        ]
+        n = len(scene.obstacles)
+        self._first_seen = [math.inf] * n  # start of the current sighting
+        self._last_seen = [-math.inf] * n
+        self._est: list[tuple[float, float, float]] = [o.center for o in scene.obstacles]
+        self._est_along = [o.center[t.axis] * t.sign for o in scene.obstacles]
+        self._ext = [o.half_extents[t.axis] for o in scene.obstacles]
+        self._visible_now: set[int] = set()
+        self._vis_key = None
+        self._seen: set[int] = set()
+        dt = 1.0 / self.frame_rate
+        self._dt = dt
+        self._tactile_delay = max(int(round(p.tactile_rt / dt)), 0)
+        self._force_delay = max(int(round(p.force_rt / dt)), 0)
+        self._levels_q: deque = deque(maxlen=self._tactile_delay + 1)
+        self._force_q: deque = deque(maxlen=self._force_delay + 1)
+        na = 0 if self.directions is None else len(self.directions)
+        self._perceived = np.zeros((na, 3))
+        self._prev_on = np.zeros(na, dtype=bool)
+        self._lev_key = self._felt_key = None
+        self._lev_arr = None
+        self._felt_on = False
+        self._push = [0.0, 0.0, 0.0]
+        if na:
+            d = self.directions
+            self._theta = np.arccos(np.clip(d[:, 2], -1, 1))
+            self._phi = np.arctan2(d[:, 1], d[:, 0])
+        self._noise = [0.0, 0.0, 0.0]
+        self._noise_block = self.rng.standard_normal((512, 3)).tolist()
+        self._noise_i = 0
+        self._progress: deque = deque(maxlen=max(int(round(self.STALL_TIME / dt)), 2))
+        self._search_until = -math.inf
+        self._search_dir = (0.0, 0.0, 0.0)
+        self.n_known = 0
+
+    STALL_TIME = 1.5  # s without progress before the person searches sideways
+    STALL_DISTANCE = 0.3  # m of progress that counts as moving on
+    SEARCH_SPEED = 1.5  # m/s sideways while searching
+    SEARCH_TIME = 2.0  # s one search direction is kept
+
+    # ------------------------------------------------------------------ perception
+    def _sight(self, i: int, t: float, q) -> None:
+        """Obstacle ``i`` comes into view: judge its position (depth misjudged by Weber noise)."""
+        self._first_seen[i] = t
+        c = self._obs[i][1]
+        e = 1.0 + float(self.rng.normal(0.0, self.params.depth_weber))
+        est = (q[0] + (c[0] - q[0]) * e, q[1] + (c[1] - q[1]) * e, q[2] + (c[2] - q[2]) * e)
+        self._est[i] = est
+        self._est_along[i] = est[self._axis] * self._sign
+
+    def _update_vision(self, t: float, q, visible: np.ndarray, contact: int | None) -> None:
+        key = b"" if visible is None else visible.tobytes()
+        if key == self._vis_key and contact is None:
+            ls = self._last_seen
+            for i in self._visible_now:
+                ls[i] = t
+            return
+        self._vis_key = key
+        now = set(np.flatnonzero(visible).tolist()) if visible is not None else set()
+        if contact is not None and 0 <= contact < len(self._obs):
+            # bumping into an obstacle tells the person it is there (felt, not seen)
+            if contact not in self._visible_now and contact not in now:
+                self._first_seen[contact] = t - self.params.visual_rt
+                self._est[contact] = self._obs[contact][1]
+                self._est_along[contact] = self._obs[contact][1][self._axis] * self._sign
+            self._last_seen[contact] = t
+            self._seen.add(contact)
+        for i in now:
+            if i not in self._visible_now:
+                self._sight(i, t, q)
+            self._last_seen[i] = t
+        self._seen |= now
+        self._visible_now = now
+
+    def known(self, t: float) -> list[int]:
+        """Indices of the obstacles the person has in mind at time ``t``."""
+        p = self.params
+        rt, mem = p.visual_rt, p.memory
+        fs, ls = self._first_seen, self._last_seen
+        return [i for i in self._seen if fs[i] + rt <= t and t - ls[i] <= mem]
+
+    def _felt(self, levels: np.ndarray | None) -> np.ndarray | None:
+        """Levels felt now (``tactile_rt`` late); draws perceived directions at onsets."""
+        if levels is None or self.directions is None:
+            return None
+        key = levels.tobytes()
+        if key != self._lev_key:  # copy only when the vest changed
+            self._lev_key = key
+            self._lev_arr = levels.copy()
+        self._levels_q.append((key, self._lev_arr))
+        if len(self._levels_q) <= self._tactile_delay:
+            return None
+        fkey, felt = self._levels_q[0]
+        if fkey == self._felt_key:
+            return felt if self._felt_on else None
+        self._felt_key = fkey
+        on = felt > 0
+        self._felt_on = bool(on.any())
+        onset = on & ~self._prev_on
+        if onset.any():
+            p = self.params
+            idx = np.flatnonzero(onset)
+            th = self._theta[idx] + self.rng.normal(0.0, p.theta_sd, len(idx))
+            ph = self._phi[idx] + self.rng.normal(0.0, p.phi_sd, len(idx))
+            st = np.sin(th)
+            self._perceived[idx] = np.column_stack([st * np.cos(ph), st * np.sin(ph), np.cos(th)])
+        self._prev_on = on
+        # the body-frame push away from what is felt: constant until the felt state changes
+        idx_on = np.flatnonzero(on)
+        self._push = (
+            (-((self.params.tactile_gain / 15.0) * felt[idx_on]) @ self._perceived[idx_on]).tolist()
+            if len(idx_on)
+            else [0.0, 0.0, 0.0]
+        )
+        return felt if self._felt_on else None
+
+    # ------------------------------------------------------------------ policy
+    def act(self, obs: Observation) -> OperatorCommand:
+        """The stick command for this frame."""
+        if self._scene is None:
+            raise SceneError("SimulatedOperator.act: call reset(scene) first")
+        p = self.params
+        t = obs.t
+        q = obs.q
+        qx, qy, qz = float(q[0]), float(q[1]), float(q[2])
+        qq = (qx, qy, qz)
+        a, sgn = self._axis, self._sign
+        self._update_vision(t, qq, obs.visible, obs.contact)
+        # 1. route: cruise along the tunnel, pull to the centre line
+        lat = [0.0, 0.0, 0.0]
+        mid = self._mid
+        for k in self._cross:
+            lat[k] = -p.centering_gain * (qq[k] - mid[k])
+        speed = p.cruise_speed
+        # 2. vision (and bumps): avoid known obstacles ahead
+        s_q = qq[a] * sgn
+        reach = p.lookahead * p.cruise_speed
+        known = self.known(t)
+        self.n_known = len(known)
+        # only known obstacles within the look-ahead window along the tunnel matter
+        ea, ex = self._est_along, self._ext
+        lo_s, hi_s = s_q - 0.5, s_q + reach
+        for i in [i for i in known if lo_s - ex[i] <= ea[i] <= hi_s + ex[i]]:
+            kind, _, h, ax = self._obs[i]
+            c = self._est[i]
+            ext = ex[i]
+            s_rel = ea[i] - s_q
+            off = [qx - c[0], qy - c[1], qz - c[2]]
+            off[a] = 0.0
+            if kind == 2 and ax != a:
+                off[ax] = 0.0  # a cylinder spans its axis: only the other cross axis helps
+            dist = math.sqrt(off[0] * off[0] + off[1] * off[1] + off[2] * off[2])
+            if dist > 1e-9:
+                u = (off[0] / dist, off[1] / dist, off[2] / dist)
+            else:
+                # dead ahead: go towards the tunnel centre on the first free cross axis
+                uu = [0.0, 0.0, 0.0]
+                for k in self._cross:
+                    if not (kind == 2 and ax == k):
+                        uu[k] = 1.0 if c[k] <= mid[k] else -1.0
+                        break
+                u = (uu[0], uu[1], uu[2])
+            if kind == 0:
+                half = abs(u[0]) * h[0] + abs(u[1]) * h[1] + abs(u[2]) * h[2]
+            elif kind == 2:
+                half = h[(ax + 1) % 3]
+            else:
+                half = h[0]
+            need = half + p.clearance - dist
+            if need <= 0:
+                continue
+            gap = s_rel - ext if s_rel > ext else 0.0
+            w = math.exp(-2.0 * gap / reach) if reach > 0 else 1.0
+            g = p.avoid_gain * need * w
+            lat[0] += g * u[0]
+            lat[1] += g * u[1]
+            lat[2] += g * u[2]
+            # slow down when the way is blocked and close
+            slow = p.cruise_speed * gap / (0.5 * reach) if reach > 0 else 0.0
+            speed = min(speed, max(0.3 * p.cruise_speed, slow))
+        # stalled (blocked by something unseen, or held by the CBF): search sideways
+        self._progress.append(s_q)
+        if t >= self._search_until and len(self._progress) == self._progress.maxlen:
+            if s_q - self._progress[0] < self.STALL_DISTANCE:
+                ang = self.rng.uniform(0.0, 2.0 * math.pi)
+                sd = [0.0, 0.0, 0.0]
+                k0, k1 = self._cross
+                sd[k0], sd[k1] = math.cos(ang), math.sin(ang)
+                self._search_dir = (sd[0], sd[1], sd[2])
+                self._search_until = t + self.SEARCH_TIME
+                self._progress.clear()
+        if t < self._search_until:
+            # searching: the person drops centring and obstacle steering and slides sideways
+            sd = self._search_dir
+            lat = [self.SEARCH_SPEED * sd[0], self.SEARCH_SPEED * sd[1], self.SEARCH_SPEED * sd[2]]
+        des = lat
+        des[a] += sgn * speed
+        # 3. touch: steer away from felt vibrations
+        felt = self._felt(obs.levels)
+        yaw = obs.yaw
+        c_y, s_y = math.cos(yaw), math.sin(yaw)
+        if felt is not None:
+            pb = self._push
+            des[0] += c_y * pb[0] - s_y * pb[1]
+            des[1] += s_y * pb[0] + c_y * pb[1]
+            des[2] += pb[2]
+        # world -> body
+        vb = [c_y * des[0] + s_y * des[1], -s_y * des[0] + c_y * des[1], des[2]]
+        # signal-dependent motor noise, low-passed (about 2 Hz) so the vehicle does not filter it away
+        if self._noise_i >= len(self._noise_block):
+            self._noise_block = self.rng.standard_normal((512, 3)).tolist()
+            self._noise_i = 0
+        nz = self._noise_block[self._noise_i]
+        self._noise_i += 1
+        ns = self._noise
+        mn = p.motor_noise
+        stick = [0.0, 0.0, 0.0]
+        for k in range(3):
+            ns[k] = 0.8 * ns[k] + 0.6 * nz[k]
+            x = vb[k] + mn * ns[k] * (abs(vb[k]) + 0.1)
+            x /= STICK_SPEED
+            stick[k] = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+        # 4. force: the Falcon's force moves the hand
+        if self.device == "falcon":
+            f_now = (0.0, 0.0, 0.0) if obs.force is None else tuple(np.asarray(obs.force, dtype=float).tolist())
+            self._force_q.append(f_now)
+            f_old = self._force_q[0] if len(self._force_q) > self._force_delay else (0.0, 0.0, 0.0)
+            r, ks = p.resist, p.hand_stiffness
+            disp = [(f_now[k] - r * f_old[k]) / ks for k in range(3)]  # metres, Falcon (right, up, back)
+            dv = (-disp[2], -disp[0], disp[1])  # -> body FLU (forward, left, up), times the gain below
+            for k in range(3):
+                x = stick[k] + FALCON_GAIN * dv[k] / STICK_SPEED
+                stick[k] = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+        return OperatorCommand(
+            v_cmd=np.array([stick[0] * STICK_SPEED, stick[1] * STICK_SPEED, stick[2] * STICK_SPEED]),
+            yaw_input=0.0,
+        )

@@ -1,0 +1,61 @@
+"""The main job: ``aerohaptix demo`` end to end (quick mode) and ``aerohaptix sim`` commands."""
+
+import json
+
+import pandas as pd
+from typer.testing import CliRunner
+
+from aerohaptix.sim.cli import app
+from aerohaptix.sim.demo import demo, run_demo
+
+
+def test_demo_writes_every_promised_file(tmp_path):
+    out = tmp_path / "report"
+    written = run_demo(out, seed=0, quick=True, progress=False)
+    html = (out / "index.html").read_text()
+    table = pd.read_csv(out / "metrics.csv", keep_default_na=False)  # "NA" is a condition
+    assert len(table) == 9
+    assert set(table.condition) == {"NA", "FSC", "VSC"}
+    assert set(table.direction) == {"forward", "right", "upward"}
+    data = json.loads((out / "metrics.json").read_text())
+    assert len(data["trials"]) == 9
+    assert (out / "summary.png").stat().st_size > 1000
+    for d in ("forward", "right", "upward"):
+        for c in ("NA", "FSC", "VSC"):
+            for suffix in ("path.png", "levels.png", "log.parquet"):
+                f = out / "flights" / f"{d}_{c}_{suffix}"
+                assert f.stat().st_size > 1000, f
+                if suffix.endswith("png"):
+                    assert f'flights/{f.name}' in html
+                    assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "http" not in html  # offline: nothing from a CDN
+    assert written["html"] == out / "index.html"
+
+
+def test_demo_is_a_typer_command(tmp_path):
+    import typer
+
+    cmd = typer.Typer()
+    cmd.command()(demo)
+    res = CliRunner().invoke(cmd, ["--help"])
+    assert res.exit_code == 0
+    for opt in ("--out", "--seed", "--quick", "--open"):
+        assert opt in res.output
+
+
+def test_sim_run_and_scene_commands(tmp_path):
+    r = CliRunner()
+    res = r.invoke(app, ["run", "--direction", "upward", "--condition", "VSA", "--n-obstacles", "4",
+                         "--max-time", "60", "--param", "cruise_speed=3", "--json",
+                         "--log", str(tmp_path / "l.parquet")])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["condition"] == "VSA" and out["metrics"]["collided_frames"] == 0
+    assert (tmp_path / "l.parquet").exists()
+    res = r.invoke(app, ["run", "--param", "nonsense=1"])
+    assert res.exit_code != 0 and "unknown operator parameter" in res.output
+    f = tmp_path / "s.txt"
+    assert r.invoke(app, ["scene", "generate", str(f), "--direction", "right", "--seed", "3"]).exit_code == 0
+    assert r.invoke(app, ["scene", "convert", str(f), str(tmp_path / "s.json")]).exit_code == 0
+    res = r.invoke(app, ["scene", "check", str(tmp_path / "s.json")])
+    assert res.exit_code == 0 and "valid right scene" in res.output

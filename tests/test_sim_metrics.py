@@ -1,0 +1,74 @@
+"""Metrics as the authors computed them: cropping, distance, collision events, disagreement."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from aerohaptix.sim.metrics import compute_metrics, count_collision_events, crop_indices
+
+
+@pytest.mark.parametrize(
+    "collided, objects, expected",
+    [
+        ([0, 0, 0, 0], [-1, -1, -1, -1], 0),
+        ([1, 1, 1, 0], [3, 3, 3, -1], 1),  # one contact over several frames
+        ([1, 0, 1, 0], [3, -1, 3, -1], 1),  # a gap of 1 frame (< 1 s): the same event
+        ([1, 1, 0, 0], [3, 5, -1, -1], 2),  # the object changed
+        ([1, 0, 1, 1], [3, -1, 5, 3], 3),  # changed, then changed back
+    ],
+)
+def test_event_counting_on_constructed_sequences(collided, objects, expected):
+    t = np.arange(len(collided)) * 0.02
+    assert count_collision_events(t, collided, objects) == expected
+
+
+def test_events_split_after_more_than_one_second():
+    t = np.array([0.0, 0.02, 1.02, 1.04, 2.05])
+    col = np.ones(5, dtype=bool)
+    obj = np.full(5, 7)
+    # 0.02 -> 1.02 is exactly 1 s: not more than 1 s, same event; 1.04 -> 2.05 is 1.01 s: new event
+    assert count_collision_events(t, col, obj) == 2
+    assert count_collision_events(t, col, obj, gap=2.0) == 1
+    with pytest.raises(ValueError, match="equal lengths"):
+        count_collision_events(t, col[:3], obj)
+
+
+def test_crop_from_first_command_to_first_frame_past_goal():
+    along = np.array([0, 0, 0, 10, 30, 49.9, 50.1, 60, 70.0])
+    cmd = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1.0])
+    assert crop_indices(along, cmd, 50.0) == (2, 6, True)
+    assert crop_indices(along[:6], cmd[:6], 50.0) == (2, 5, False)
+    assert crop_indices(along, np.zeros(9), 50.0)[2] is False
+
+
+def _log(q, cmd, col, obj, uref, usafe, dt=0.02):
+    n = len(q)
+    q = np.asarray(q, float)
+    d = {"t": np.arange(n) * dt, "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "along": q[:, 0],
+         "collided": np.asarray(col, bool), "collision_object": np.asarray(obj)}
+    for k, ax in enumerate("xyz"):
+        d[f"vcmd_{ax}"] = np.asarray(cmd, float)[:, k]
+        d[f"u_ref_{ax}"] = np.asarray(uref, float)[:, k]
+        d[f"u_safe_{ax}"] = np.asarray(usafe, float)[:, k]
+    return pd.DataFrame(d)
+
+
+def test_compute_metrics_on_a_constructed_log():
+    q = [(0, 0, 0), (0, 0, 0), (3, 4, 0), (6, 8, 0), (60, 8, 0), (70, 8, 0)]
+    cmd = [(0, 0, 0), (1, 0, 0), (1, 0, 0), (1, 0, 0), (1, 0, 0), (1, 0, 0)]
+    col = [0, 0, 1, 1, 0, 0]
+    obj = [-1, -1, 4, 4, -1, -1]
+    uref = np.zeros((6, 3))
+    usafe = np.zeros((6, 3))
+    usafe[2] = (0, 3, 4)  # |diff| 5 in one of the 4 cropped frames
+    m = compute_metrics(_log(q, cmd, col, obj, uref, usafe), goal=50.0)
+    assert m["distance_m"] == pytest.approx(5 + 5 + 54)
+    assert m["duration_s"] == pytest.approx(0.06)
+    assert m["collision_events"] == 1
+    assert m["collided_frames"] == 2
+    assert m["input_disagreement"] == pytest.approx(5 / 4)
+    assert m["mean_speed_mps"] == pytest.approx(64 / 0.06)
+    assert m["completed"] is True
+    assert m["frames"] == 4
+    with pytest.raises(ValueError, match="lacks columns"):
+        compute_metrics(pd.DataFrame({"t": [0.0]}))

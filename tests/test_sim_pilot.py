@@ -1,0 +1,130 @@
+"""Simulated operator: parameters, determinism, vision with memory, touch with the paper's noise."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aerohaptix.sim.pilot import Observation, OperatorParams, SimulatedOperator, sample_operator
+from aerohaptix.sim.scene import Obstacle, Scene, SceneError, Tunnel
+
+
+def test_sampled_participants_vary_within_documented_ranges():
+    ps = [sample_operator(s) for s in range(40)]
+    assert sample_operator(3) == sample_operator(3)
+    assert len({p.cruise_speed for p in ps}) == 40
+    for p in ps:
+        assert 1.5 <= p.cruise_speed <= 3.5
+        assert 0.18 <= p.visual_rt <= 0.4
+        assert 0.13 <= p.tactile_rt <= 0.3
+        assert 2.0 <= p.memory <= 6.0
+        assert (p.theta_sd, p.phi_sd) == (0.18, 0.53)
+        assert 0.3 <= p.resist <= 0.7
+
+
+def test_bad_parameters_raise():
+    with pytest.raises(SceneError, match="cruise_speed"):
+        OperatorParams(cruise_speed=9.0)
+    with pytest.raises(SceneError, match="resist"):
+        OperatorParams(resist=1.5)
+    with pytest.raises(SceneError, match="device"):
+        SimulatedOperator(device="joystick")
+
+
+def _obs(t, q, visible, **kw):
+    return Observation(t=t, q=np.asarray(q, float), v=np.zeros(3), yaw=0.0, visible=np.asarray(visible), **kw)
+
+
+def test_cruises_along_the_tunnel_and_centres():
+    for d, axis, sign in (("forward", 0, 1), ("right", 1, -1), ("upward", 2, 1)):
+        p = OperatorParams(motor_noise=0.0)
+        op = SimulatedOperator(p, seed=0)
+        op.reset(Scene(Tunnel(direction=d), ()))
+        q = np.zeros(3)
+        c = op.act(_obs(0.0, q, np.zeros(0, bool))).v_cmd  # body FLU with yaw 0 = world axes
+        assert c[axis] * sign == pytest.approx(p.cruise_speed)
+        off = np.zeros(3)
+        k = [i for i in range(3) if i != axis][0]
+        off[k] = 1.0
+        c = op.act(_obs(0.02, off, np.zeros(0, bool))).v_cmd
+        assert c[k] < 0  # pulled back towards the centre line
+
+
+def test_sees_reacts_late_and_forgets():
+    p = OperatorParams(motor_noise=0.0, visual_rt=0.25, memory=1.0, depth_weber=0.0)
+    scene = Scene(Tunnel(), (Obstacle(0, "sphere", (3.0, 0.3, 0.0), (0.5,) * 3),))
+    op = SimulatedOperator(p, seed=0)
+    op.reset(scene)
+    q = np.zeros(3)
+    base = op.act(_obs(0.0, q, [False])).v_cmd
+    assert base[1] == pytest.approx(0.0)
+    op.act(_obs(0.02, q, [True]))  # comes into view
+    assert op.known(0.1) == []
+    assert op.known(0.27) == [0]  # after the visual reaction time
+    c = op.act(_obs(0.3, q, [True])).v_cmd
+    assert c[1] < -0.1  # steers right, away from the obstacle on the left
+    assert c[0] < base[0]  # and slows down
+    op.act(_obs(0.4, q, [False]))  # out of view
+    assert op.known(1.3) == [0]
+    assert op.known(1.5) == []  # forgotten after the memory time
+
+
+def test_a_bump_makes_an_unseen_obstacle_known():
+    p = OperatorParams(motor_noise=0.0)
+    scene = Scene(Tunnel(), (Obstacle(0, "sphere", (1.0, 0.3, 0.0), (0.5,) * 3),))
+    op = SimulatedOperator(p, seed=0)
+    op.reset(scene)
+    op.act(_obs(0.0, np.zeros(3), [False], contact=0))
+    assert op.known(0.0) == [0]
+
+
+def test_tactile_direction_noise_matches_the_paper():
+    # one actuator pointing forward-left-up; count the perceived directions over many onsets
+    th, ph = 1.0, 0.5
+    d = np.array([[math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)]])
+    p = OperatorParams(motor_noise=0.0, tactile_rt=0.0)
+    op = SimulatedOperator(p, seed=1, directions=d)
+    op.reset(Scene(Tunnel(), ()))
+    thetas, phis = [], []
+    for i in range(4000):
+        lev = np.array([8 if i % 2 == 0 else 0])
+        op.act(_obs(i * 0.02, np.zeros(3), np.zeros(0, bool), levels=lev))
+        if i % 2 == 0:
+            v = op._perceived[0]
+            thetas.append(math.acos(v[2]))
+            phis.append(math.atan2(v[1], v[0]))
+    assert np.std(thetas) == pytest.approx(0.18, rel=0.1)
+    assert np.std(phis) == pytest.approx(0.53, rel=0.1)
+
+
+def test_steers_away_from_a_vibration_after_the_tactile_reaction_time():
+    d = np.array([[0.0, 1.0, 0.0]])  # an actuator on the left side
+    p = OperatorParams(motor_noise=0.0, tactile_rt=0.1, theta_sd=0.0, phi_sd=0.0, centering_gain=0.0)
+    op = SimulatedOperator(p, seed=0, directions=d, frame_rate=50.0)
+    op.reset(Scene(Tunnel(), ()))
+    ys = [op.act(_obs(i * 0.02, np.zeros(3), np.zeros(0, bool), levels=np.array([15]))).v_cmd[1]
+          for i in range(8)]
+    delay = round(0.1 / 0.02)
+    assert all(abs(y) < 1e-12 for y in ys[:delay])
+    assert ys[delay] == pytest.approx(-p.tactile_gain)  # full level: tactile_gain m/s to the right
+
+
+def test_falcon_force_moves_the_stick_and_is_partly_resisted():
+    p = OperatorParams(motor_noise=0.0, hand_stiffness=400.0, resist=0.5, force_rt=0.1)
+    op = SimulatedOperator(p, seed=0, device="falcon")
+    op.reset(Scene(Tunnel(), ()))
+    f = np.array([-4.0, 0.0, 0.0])  # Falcon x = right: a push to the left
+    out = [op.act(_obs(i * 0.02, np.zeros(3), np.zeros(0, bool), force=f)).v_cmd[1] for i in range(10)]
+    # displacement 4 N / 400 N/m = 1 cm -> 1 m/s to the left, halved once the person resists
+    assert out[0] == pytest.approx(1.0, abs=1e-9)
+    assert out[-1] == pytest.approx(0.5, abs=1e-9)
+
+
+def test_operator_is_deterministic_by_seed():
+    scene = Scene(Tunnel(), (Obstacle(0, "sphere", (6.0, 0.3, 0.0), (0.5,) * 3),))
+    outs = []
+    for _ in range(2):
+        op = SimulatedOperator(OperatorParams(), seed=42)
+        op.reset(scene)
+        outs.append([op.act(_obs(i * 0.02, np.zeros(3), [i > 3])).v_cmd.tolist() for i in range(30)])
+    assert outs[0] == outs[1]

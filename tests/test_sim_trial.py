@@ -1,0 +1,149 @@
+"""Trials: determinism by seed, the assisted variants never collide, the log's fields."""
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from aerohaptix.sim.metrics import compute_metrics
+from aerohaptix.sim.pilot import sample_operator
+from aerohaptix.sim.scene import GeneratorConfig, SceneError, Tunnel, generate_scene
+from aerohaptix.sim.trial import CONDITIONS, STAGES, run_trial
+
+
+def _short(direction, seed, n=6, length=20.0):
+    return generate_scene(direction, seed, config=GeneratorConfig(n_obstacles=n, along_range=(4.0, 17.0)),
+                          tunnel=replace(Tunnel(direction=direction), length=length))
+
+
+@pytest.mark.parametrize("condition", ["NA", "FSC", "VSC"])
+def test_trial_is_deterministic_by_seed(condition):
+    scene = _short("right", 1)
+    a = run_trial(scene, condition, sample_operator(2), seed=5, max_time=20)
+    b = run_trial(scene, condition, sample_operator(2), seed=5, max_time=20)
+    c = run_trial(scene, condition, sample_operator(2), seed=6, max_time=20)
+    cost = [col for col in a.log.columns if col.startswith("cost_")]
+    pd.testing.assert_frame_equal(a.log.drop(columns=cost), b.log.drop(columns=cost))
+    assert a.metrics == b.metrics
+    assert not np.array_equal(a.log[["qx", "qy", "qz"]].to_numpy()[: len(c.log)][-1],
+                              c.log[["qx", "qy", "qz"]].to_numpy()[-1])
+
+
+# the assisted variants apply u_safe: the vehicle must never touch an obstacle or a wall
+@pytest.mark.parametrize("direction", ["forward", "right", "upward"])
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("condition", ["VSA", "FSA"])
+def test_assisted_flights_never_collide(direction, seed, condition):
+    scene = generate_scene(direction, seed)
+    r = run_trial(scene, condition, sample_operator(seed), seed=seed, max_time=60)
+    assert r.metrics["collided_frames"] == 0
+    assert r.metrics["collision_events"] == 0
+    assert r.log["along"].max() > 10.0  # it did fly
+
+
+def test_unassisted_blind_flight_can_collide():
+    # the same machinery does report collisions: NA in the right tunnel, flying blind, hits things
+    hits = 0
+    for seed in range(3):
+        r = run_trial(generate_scene("right", seed), "NA", sample_operator(seed), seed=seed, max_time=60)
+        hits += r.metrics["collision_events"]
+    assert hits > 0
+
+
+def test_log_has_the_authors_fields_levels_and_costs():
+    scene = _short("forward", 0)
+    r = run_trial(scene, "VSC", sample_operator(0), seed=0, max_time=20)
+    log = r.log
+    for col in ["t", "t_ns", "qx", "vx", "quat_w", "quat_z", "collided", "collision_object", "collision_name",
+                "collision_x", "vcmd_x", "yaw_input", "u_ref_x", "u_safe_x", "solver_status", "input_diff_x",
+                "input_disagreement", "vest_commands", "vest_wire_latency_s", "visible_obstacles"]:
+        assert col in log.columns
+    assert [c for c in log.columns if c.startswith("level_")] == [f"level_{k:02d}" for k in range(32)]
+    assert {f"cost_{s}_ns" for s in STAGES} <= set(log.columns)
+    assert log["level_00"].dtype == np.int8
+    lev = log[[f"level_{k:02d}" for k in range(32)]].to_numpy()
+    assert lev.max() <= 15 and lev.min() >= 0
+    assert (lev > 0).any()  # the walls alone make the vest vibrate
+    # the vest's wire timing is in the loop: felt levels trail the sent levels
+    felt = log[[f"felt_{k:02d}" for k in range(32)]].to_numpy()
+    first_sent = int(np.argmax((lev > 0).any(axis=1)))
+    first_felt = int(np.argmax((felt > 0).any(axis=1)))
+    assert first_felt > first_sent
+    lat = log["vest_wire_latency_s"].dropna()
+    assert (lat > 0.014).all() and (lat < 0.1).all()  # Bluetooth 14 ms plus the chain
+    # the metrics are recomputable from the log
+    assert compute_metrics(log, goal=20.0) == r.metrics
+    assert r.metrics["completed"] is True
+    assert r.log["along"].iloc[-1] > 20.0
+    assert r.frames == len(log)
+
+
+def test_na_has_no_feedback_but_disagreement_is_computed():
+    scene = _short("upward", 2)
+    r = run_trial(scene, "NA", sample_operator(1), seed=0, max_time=20)
+    assert (r.log[[c for c in r.log.columns if c.startswith("level_")]].to_numpy() == 0).all()
+    assert r.metrics["input_disagreement"] > 0
+    assert (r.log[["force_x", "force_y", "force_z"]].to_numpy() == 0).all()
+    f = run_trial(scene, "FSC", sample_operator(1), seed=0, max_time=20)
+    assert np.abs(f.log[["force_x", "force_y", "force_z"]].to_numpy()).max() > 0
+
+
+def test_heading_locked_except_upward():
+    for d in ("forward", "right"):
+        r = run_trial(_short(d, 0), "NA", sample_operator(0), seed=0, max_time=10)
+        assert (r.log["yaw"] == 0).all()
+
+
+def test_bad_condition_and_settings():
+    scene = _short("forward", 0)
+    with pytest.raises(SceneError, match="condition"):
+        run_trial(scene, "XYZ")
+    with pytest.raises(SceneError, match="frame_rate"):
+        run_trial(scene, "NA", frame_rate=0)
+    assert set(CONDITIONS) == {"NA", "FSC", "VSC", "FSA", "VSA"}
+
+
+def test_frame_rate_is_configurable(tmp_path):
+    scene = _short("forward", 0)
+    r = run_trial(scene, "NA", sample_operator(0), seed=0, frame_rate=100.0, max_time=20)
+    assert np.diff(r.log["t"].to_numpy())[0] == pytest.approx(0.01)
+    p = r.save_log(tmp_path / "log.parquet")
+    assert pd.read_parquet(p).shape == r.log.shape
+    r.save_log(tmp_path / "log.csv", csv=True)
+    assert (tmp_path / "log.csv").stat().st_size > 0
+
+
+class _Turner:
+    """A stand-in operator holding the yaw stick over: checks the heading rules of the loop."""
+
+    def __init__(self, yaw_input):
+        from aerohaptix.sim.pilot import OperatorParams
+
+        self.params = OperatorParams()
+        self.n_known = 0
+        self.yaw_input = yaw_input
+
+    def reset(self, scene, seed=None):
+        pass
+
+    def known(self, t):
+        return []
+
+    def act(self, obs):
+        from aerohaptix.sim.pilot import OperatorCommand
+
+        return OperatorCommand(v_cmd=np.array([0.0, 0.0, 0.5]), yaw_input=self.yaw_input)
+
+
+@pytest.mark.parametrize("direction, turns", [("forward", False), ("right", False), ("upward", True)])
+def test_yaw_rate_control_only_in_the_upward_tunnel(direction, turns):
+    r = run_trial(_short(direction, 0), "NA", _Turner(1.0), seed=0, max_time=1.0)
+    yaw = r.log["yaw"].to_numpy()
+    if turns:
+        assert yaw[-1] == pytest.approx(np.radians(60.0) * r.log["t"].iloc[-1], rel=1e-6)
+    else:
+        assert (yaw == 0).all()
+    # inside the dead band the yaw stick does nothing
+    r = run_trial(_short(direction, 0), "NA", _Turner(0.25), seed=0, max_time=1.0)
+    assert (r.log["yaw"] == 0).all()
