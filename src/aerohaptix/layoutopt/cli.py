@@ -1,0 +1,261 @@
+"""``aerohaptix layout``: synth | collect | fit | optimize | evaluate | plot.
+
+Imports stay light: numpy, pandas, torch and trimesh load inside the commands.
+Errors are ValueError subclasses (exit 2 through :func:`aerohaptix.cli.main`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["app"]
+
+app = typer.Typer(
+    name="layout",
+    help="Perceptual data and actuator-layout optimisation.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+try:
+    from .collect_cli import collect as _collect
+except ImportError as _err:  # the study runner is a separate part
+    _COLLECT_MISSING = f"'aerohaptix layout collect' is unavailable: {_err}"
+
+    @app.command("collect")
+    def _collect_missing() -> None:
+        """Run the pointing study (unavailable in this installation)."""
+        raise typer.BadParameter(_COLLECT_MISSING)
+else:
+    app.command("collect")(_collect)
+
+
+# --------------------------------------------------------------------------- body options
+
+Chest = Annotated[float | None, typer.Option(help="Chest circumference, m (default 0.96).")]
+Waist = Annotated[float | None, typer.Option(help="Waist circumference, m (default 0.82).")]
+Shoulder = Annotated[float | None, typer.Option(help="Shoulder width, m (default 0.42).")]
+Height = Annotated[float | None, typer.Option(help="Torso height hips to neck, m (default 0.60).")]
+Mesh = Annotated[Path | None, typer.Option(help="Body mesh (OBJ, STL, PLY) instead of the "
+                                           "parametric torso.")]
+MeshScale = Annotated[float, typer.Option(help="Mesh units to metres (0.1 for dm).")]
+MeshUp = Annotated[str, typer.Option(help="Mesh up axis: z (FLU) or y (y-up, facing +z).")]
+
+
+def _body(chest: float | None, waist: float | None, shoulder: float | None,
+          height: float | None, mesh: Path | None, mesh_scale: float, mesh_up: str,
+          fallback: dict[str, Any] | None = None) -> Any:
+    from aerohaptix.layoutopt.body import ParametricBody, body_from_dict, load_body_mesh
+
+    if mesh is not None:
+        return load_body_mesh(mesh, scale=mesh_scale, up=mesh_up)
+    given = {k: v for k, v in (("chest_circumference", chest), ("waist_circumference", waist),
+                               ("shoulder_width", shoulder), ("torso_height", height))
+             if v is not None}
+    if not given and fallback is not None:
+        return body_from_dict(fallback)
+    return ParametricBody(**given)
+
+
+def _echo_table(df: Any) -> None:
+    typer.echo(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+
+
+# --------------------------------------------------------------------------- commands
+
+
+@app.command("synth")
+def synth(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Data set to write (.csv or .parquet).")],
+    participants: Annotated[int, typer.Option(min=1, help="Synthetic participants.")] = 10,
+    repetitions: Annotated[int, typer.Option(min=1, help="Trials per actuator.")] = 5,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of participants and trials.")] = 0,
+    unbiased: Annotated[bool, typer.Option(help="Geometric directions, no bias, no noise.")] = False,
+    prefix: Annotated[str, typer.Option(help="Participant id prefix.")] = "S",
+    chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
+    mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
+) -> None:
+    """Generate a study's data set from synthetic participants on the initial 46 grid."""
+    from aerohaptix.layoutopt.dataset import mean_spreads, write_dataset
+    from aerohaptix.layoutopt.synthetic import (
+        SyntheticParticipant,
+        make_participants,
+        synthesize_dataset,
+    )
+
+    body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
+    if unbiased:
+        people = [SyntheticParticipant.unbiased(f"{prefix}{i:02d}") for i in range(participants)]
+    else:
+        people = make_participants(participants, seed, prefix=prefix)
+    df = synthesize_dataset(people, body, repetitions=repetitions, seed=seed)
+    write_dataset(df, out)
+    sd_t, sd_p = mean_spreads(df)
+    typer.echo(f"wrote {len(df)} trials ({participants} participants x "
+               f"{df['actuator'].nunique()} actuators x {repetitions}) to {out}; "
+               f"mean SD theta {sd_t:.3f} rad, phi {sd_p:.3f} rad")
+
+
+@app.command("fit")
+def fit(
+    data: Annotated[Path, typer.Argument(help="Data set (.csv or .parquet).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Model file (.pt; a .json sidecar "
+                                      "is written beside it).")],
+    epochs: Annotated[int, typer.Option(min=1, help="Full-batch Adam epochs.")] = 2000,
+    lam: Annotated[float, typer.Option("--lambda", min=0.0, help="Total-variation weight.")] = 1e-3,
+    lr: Annotated[float, typer.Option(help="Adam learning rate.")] = 3e-3,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the initial weights.")] = 0,
+    encoding: Annotated[str, typer.Option(help="sincos (no seam at phi=+-pi) | raw (paper).")] = "sincos",
+    aggregate: Annotated[str, typer.Option(help="means (one row per actuator, default) | "
+                                           "trials (every trial, as the paper).")] = "means",
+    participant: Annotated[list[str] | None, typer.Option(
+        "--participant", "-p", help="Fit only these participants (a personalised layout).")] = None,
+    exclude: Annotated[list[str] | None, typer.Option(
+        "--exclude", "-x", help="Leave these participants out (held out for 'evaluate').")] = None,
+    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads.")] = 2,
+    chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
+    mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
+) -> None:
+    """Fit the inverse mapping f(theta, phi) -> body point (5 x 64 ReLU MLP, MSE + TV)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from aerohaptix.layoutopt.dataset import read_dataset
+    from aerohaptix.layoutopt.mapping import MappingConfig, fit_mapping
+
+    df = read_dataset(data)
+    body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
+    cfg = MappingConfig(epochs=epochs, lam=lam, lr=lr, seed=seed, encoding=encoding,
+                        aggregate=aggregate, threads=threads)
+    with Progress(TextColumn("fit"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[loss]}"), TimeElapsedColumn(),
+                  transient=False) as bar:
+        task = bar.add_task("fit", total=epochs, loss="")
+
+        def progress(epoch: int, rec: dict[str, float]) -> None:
+            bar.update(task, completed=epoch,
+                       loss=f"loss {rec['loss']:.4f} mse {rec['mse']:.4f} tv {rec['tv']:.3f}")
+
+        model = fit_mapping(df, cfg, participants=participant or None, exclude=exclude or None,
+                            body=body.to_dict(),
+                            progress=progress, progress_every=max(1, epochs // 100))
+    pt, side = model.save(out)
+    typer.echo(f"wrote {pt} and {side} ({model.data['rows']} trials, participants "
+               f"{', '.join(model.data['participants'])})")
+
+
+@app.command("optimize")
+def optimize(
+    model: Annotated[Path, typer.Argument(help="Model (.pt with its .json sidecar) from 'fit'.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Layout file to write (.json).")],
+    name: Annotated[str, typer.Option(help="Layout name.")] = "aerohaptix-optimized",
+    firmware: Annotated[str, typer.Option(help="Firmware profile: v1 | v2.")] = "v1",
+    chains: Annotated[int | None, typer.Option(min=1, max=16, help="Number of chains "
+                                               "(default 4, more if needed).")] = None,
+    converters: Annotated[bool, typer.Option(help="Reserve address 0 per chain for the power "
+                                             "converter, on at start-up (lab vest).")] = True,
+    chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
+    mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
+) -> None:
+    """Place the paper's 32 directions on the body through the model; write a layout."""
+    import numpy as np
+
+    from aerohaptix.layoutopt.mapping import load_model
+    from aerohaptix.layoutopt.optimize import optimize_layout
+    from aerohaptix.vest.layout import save_layout
+
+    m = load_model(model)
+    body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up, fallback=m.body)
+    res = optimize_layout(m, body, name=name, firmware=firmware, n_chains=chains,
+                          converters=converters)
+    save_layout(res.layout, out)
+    err = np.degrees(res.angular_errors(body))
+    typer.echo(f"wrote {out}: {len(res.layout)} actuators on chains "
+               f"{sorted(set(res.wiring.chains.tolist()))}, cable {res.wiring.total_cable:.2f} m; "
+               f"direction vs geometric direction of its place: mean {err.mean():.1f} deg, "
+               f"max {err.max():.1f} deg")
+
+
+@app.command("evaluate")
+def evaluate(
+    layout: Annotated[list[str], typer.Argument(help="Layout file(s) or builtin name(s) with "
+                                                "positions.")],
+    data: Annotated[Path | None, typer.Option(help="Real data set: evaluate on its participants "
+                                              "(kernel regression of their percepts).")] = None,
+    holdout: Annotated[list[str] | None, typer.Option(help="Only these participants of --data.")] = None,
+    synthetic: Annotated[int, typer.Option(min=1, help="Held-out synthetic participants "
+                                           "(without --data).")] = 10,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the synthetic participants.")] = 12345,
+    directions: Annotated[int, typer.Option(min=10, help="Sampled directions.")] = 2000,
+    theta_max: Annotated[float, typer.Option(help="Largest theta sampled, rad.")] = 2.356194490192345,
+    uniform: Annotated[bool, typer.Option(help="Also evaluate the initial uniform grid.")] = True,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the table as JSON.")] = None,
+    chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
+    mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
+) -> None:
+    """Angular error over the sphere for the uniform and the given layouts."""
+    from aerohaptix.layoutopt.dataset import read_dataset
+    from aerohaptix.layoutopt.evaluate import coverage, data_perceivers, sphere_directions
+    from aerohaptix.layoutopt.optimize import grid_layout
+    from aerohaptix.layoutopt.synthetic import make_participants
+    from aerohaptix.vest.layout import load_layout
+
+    body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
+    layouts: dict[str, Any] = {}
+    if uniform:
+        layouts["uniform-46"] = grid_layout(body)
+    for item in layout:
+        lay = load_layout(item)
+        layouts[lay.name if lay.name not in layouts else item] = lay
+    if data is not None:
+        people: list[Any] = data_perceivers(read_dataset(data), participants=holdout or None)
+    else:
+        people = make_participants(synthetic, seed, prefix="H")
+    res = coverage(layouts, body, people, sphere_directions(directions, theta_max))
+    table = res.table()
+    typer.echo(f"coverage on {len(people)} held-out participant(s), {len(res.directions)} "
+               "directions (degrees):")
+    _echo_table(table)
+    if json_out is not None:
+        json_out.write_text(json.dumps(table.to_dict(orient="records"), indent=2) + "\n")
+
+
+@app.command("plot")
+def plot(
+    layout: Annotated[str, typer.Argument(help="Optimised layout file (with positions).")],
+    out_dir: Annotated[Path, typer.Option("--out-dir", "-o", help="Folder for the PNGs.")] = Path("figures"),
+    data: Annotated[Path | None, typer.Option(help="Data set for the per-actuator percepts "
+                                              "(and real held-out coverage).")] = None,
+    synthetic: Annotated[int, typer.Option(min=1, help="Held-out synthetic participants for "
+                                           "the coverage map (without --data).")] = 10,
+    seed: Annotated[int, typer.Option(min=0)] = 12345,
+    chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
+    mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
+) -> None:
+    """Write layout.png (the paper's figure), coverage.png and perceived.png."""
+    from aerohaptix.layoutopt.body import initial_grid
+    from aerohaptix.layoutopt.dataset import read_dataset
+    from aerohaptix.layoutopt.evaluate import coverage, data_perceivers
+    from aerohaptix.layoutopt.optimize import grid_layout
+    from aerohaptix.layoutopt.plot import plot_coverage, plot_layout, plot_perceived
+    from aerohaptix.layoutopt.synthetic import make_participants
+    from aerohaptix.vest.layout import load_layout
+
+    body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
+    lay = load_layout(layout)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = [out_dir / "layout.png", out_dir / "coverage.png"]
+    plot_layout(body, initial_grid(body), lay, written[0])
+    df = read_dataset(data) if data is not None else None
+    people: list[Any] = (data_perceivers(df) if df is not None
+                         else make_participants(synthetic, seed, prefix="H"))
+    layouts = {"uniform-46": grid_layout(body), lay.name: lay}
+    plot_coverage(coverage(layouts, body, people), layouts, written[1])
+    if df is not None:
+        written.append(out_dir / "perceived.png")
+        plot_perceived(df, written[2])
+    typer.echo("wrote " + ", ".join(str(p) for p in written))

@@ -1,0 +1,65 @@
+"""``aerohaptix layout``: the whole pipeline through the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from aerohaptix.cli import main
+
+
+def test_cli_import_is_light():
+    code = ("import sys, aerohaptix.layoutopt.cli; "
+            "print([m for m in ('torch', 'trimesh', 'matplotlib') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_pipeline(tmp_path, capsys):
+    pytest.importorskip("torch")
+    data, model, lay = tmp_path / "d.csv", tmp_path / "m.pt", tmp_path / "l.json"
+    assert main(["layout", "synth", "-o", str(data), "--participants", "2",
+                 "--repetitions", "2", "--seed", "1"]) == 0
+    assert "184 trials" in capsys.readouterr().out
+    assert main(["layout", "fit", str(data), "-o", str(model), "--epochs", "40", "--threads", "1",
+                 "-p", "S01"]) == 0
+    meta = json.loads(model.with_suffix(".json").read_text())
+    assert meta["data"]["participants"] == ["S01"] and meta["config"]["epochs"] == 40
+    assert main(["layout", "optimize", str(model), "-o", str(lay), "--name", "p01"]) == 0
+    from aerohaptix.vest.layout import load_layout
+
+    layout = load_layout(lay)
+    assert layout.name == "p01" and len(layout) == 32 and layout.positions is not None
+    capsys.readouterr()
+    js = tmp_path / "cov.json"
+    assert main(["layout", "evaluate", str(lay), "--synthetic", "2", "--directions", "200",
+                 "--json", str(js)]) == 0
+    rows = json.loads(js.read_text())
+    assert [r["layout"] for r in rows] == ["uniform-46", "p01"]
+    assert main(["layout", "evaluate", str(lay), "--data", str(data), "--holdout", "S00",
+                 "--directions", "200"]) == 0
+    figs = tmp_path / "figs"
+    assert main(["layout", "plot", str(lay), "--data", str(data), "-o", str(figs),
+                 "--synthetic", "1"]) == 0
+    assert {p.name for p in figs.iterdir()} == {"layout.png", "coverage.png", "perceived.png"}
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    assert main(["layout", "fit", str(tmp_path / "none.csv"), "-o", str(tmp_path / "m.pt")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("participant,actuator,repetition,x,y,z,theta,phi,time\nP,0,0,0,0,0,9,0,0\n")
+    assert main(["layout", "fit", str(bad), "-o", str(tmp_path / "m.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "row 1" in err and "theta" in err
+    assert main(["layout", "synth", "-o", str(tmp_path / "d.csv"), "--chest", "9"]) == 2
+
+
+def test_collect_is_mounted(capsys):
+    assert main(["layout", "--help"]) == 0
+    out = capsys.readouterr().out
+    for cmd in ("synth", "collect", "fit", "optimize", "evaluate", "plot"):
+        assert cmd in out
