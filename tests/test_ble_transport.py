@@ -248,11 +248,44 @@ def test_close_is_bounded_without_a_link(unit, caplog):
     assert t.flush(5.0)
     unit.connect_failures = 10**6
     unit.drop(reset=False)
+    start = time.monotonic()
     with caplog.at_level(logging.WARNING, logger="aerohaptix.vest.transports.ble"):
-        t.close()
+        with pytest.raises(TransportError, match=r"1 unit\(s\) not confirmed.*may still be running"):
+            t.close()
+    assert time.monotonic() - start < 10.0  # bounded, not stuck on the lost link
     assert not t.is_open
     assert t.stats.pending >= 1
     assert any("not confirmed" in r.getMessage() for r in caplog.records)
+    t.close()  # a second close is harmless and quiet
+
+
+def test_close_reconnects_at_once_to_deliver_the_stops(unit):
+    # a long back-off would keep the link down past close_timeout: close must not wait for it
+    t = _transport(unit, backoff=(30.0, 30.0), close_timeout=3.0)
+    t.open()
+    t.send([BleCommand(0, 3, True, 8, 3)])
+    assert t.flush(5.0)
+    unit.drop(reset=False)  # link lost, the unit keeps vibrating
+    assert _wait_until(lambda: not t.stats.connected)
+    t.close()
+    assert unit.running() == {}
+    assert unit.connections == 2
+
+
+def test_vest_close_reports_stops_the_ble_link_could_not_deliver(unit):
+    from aerohaptix.vest.layout import builtin_layout
+    from aerohaptix.vest.vest import Vest, VestError
+
+    layout = builtin_layout()
+    vest = Vest(layout, _transport(unit, close_timeout=0.2), keepalive_hz=0,
+                install_signal_handlers=False)
+    vest.set([5] * len(layout))
+    assert vest.transport.flush(5.0)
+    unit.connect_failures = 10**6
+    unit.drop(reset=False)
+    with pytest.raises(VestError, match="may still be running"):
+        vest.close()
+    assert unit.running()  # truly still running: the error is not a false alarm
 
 
 def test_without_reconnect_send_raises_after_loss(unit):

@@ -69,3 +69,6 @@ def test_budget_against_the_paper():
     fast_radio = latency_budget(LAYOUT, ble_latency_s=0.005)
     assert fast_radio.full_update_total_s < with_layout.full_update_total_s
     assert latency_budget(units=5).chain_s == pytest.approx(chain_unit_latency(4))
+    one_write = latency_budget(LAYOUT, per_write=20).full_update
+    assert one_write is not None and one_write.writes == 2  # per_write is not ignored
+    assert with_layout.full_update.writes == 4

@@ -132,10 +132,16 @@ def test_missing_port_is_a_transport_error():
 def test_blocked_output_times_out_as_transport_error():
     master, slave = os.openpty()  # nobody reads the master: the pty buffer fills up
     try:
-        with SerialTransport(os.ttyname(slave), write_timeout=0.05) as t:
-            with pytest.raises(TransportError, match="timed out"):
-                for _ in range(2000):
-                    t.send([BleCommand(0, a, True, 15, 7) for a in range(60)])
+        t = SerialTransport(os.ttyname(slave), write_timeout=0.05)
+        t.open()
+        with pytest.raises(TransportError, match="timed out"):
+            for _ in range(2000):
+                t.send([BleCommand(0, a, True, 15, 7) for a in range(60)])
+        # the stops cannot get out either: close says so (and still closes the port)
+        with pytest.raises(TransportError, match="60 unit.*may still be running"):
+            t.close()
+        assert not t.is_open
+        t.close()
     finally:
         os.close(master)
         os.close(slave)
@@ -216,3 +222,12 @@ def test_vest_over_control_unit_serial_reaches_every_chain():
                     assert running[(a.chain, a.address)][0] == 9
         actuators = {(a.chain, a.address) for a in layout.actuators}
         assert not actuators & set(_running(bridge))
+
+
+def test_make_transport_turns_missing_or_unknown_options_into_value_errors():
+    with pytest.raises(ValueError, match=r"make_transport\('serial'\).*port"):
+        make_transport("serial")
+    with pytest.raises(ValueError, match=r"make_transport\('virtual'\).*bogus"):
+        make_transport("virtual", bogus=1)
+    with pytest.raises(ValueError, match="unknown transport kind 'pigeon'"):
+        make_transport("pigeon")

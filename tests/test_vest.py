@@ -294,11 +294,13 @@ def test_transport_failure_on_close_is_raised():
 
 def test_sigint_stops_and_raises_keyboard_interrupt():
     vest, emu, _ = _vest(install_signal_handlers=True)
-    with pytest.raises(KeyboardInterrupt):
-        with vest:
-            vest.set(np.full(N, 5))
+    with vest:
+        vest.set(np.full(N, 5))
+        with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1)  # the handler runs here
+        # stopped by the handler itself, not by a close (the default handler would not)
+        assert _running_actuators(emu) == {} and vest.is_open
     assert emu.running() == {}
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
@@ -396,3 +398,172 @@ def test_farthest_first_is_optimal_within_one_write(spec):
 
     best = min(worst(list(p)) for p in itertools.permutations(cmds))
     assert worst(order_commands(cmds)) <= best + 1e-12
+
+
+class _CutShort(Transport):
+    """Wraps a VirtualTransport; send number ``when`` delivers ``keep`` commands, then raises."""
+
+    name = "cut-short"
+
+    def __init__(self, inner, when, keep, exc=RuntimeError("transport bug")):
+        self.inner, self.when, self.keep, self.exc, self.calls = inner, when, keep, exc, 0
+
+    def open(self):
+        self.inner.open()
+
+    def close(self):
+        self.inner.close()
+
+    @property
+    def is_open(self):
+        return self.inner.is_open
+
+    def send(self, commands):
+        self.calls += 1
+        if self.calls == self.when:
+            self.inner.send(list(commands)[: self.keep])
+            raise self.exc
+        return self.inner.send(commands)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("transport bug"), KeyboardInterrupt()])
+def test_a_send_cut_short_by_any_exception_is_repaired_by_the_next_set(exc):
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _CutShort(VirtualTransport(emu, clock=lambda: 0.0), when=2, keep=5, exc=exc)
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=False)
+    vest.open()  # send 1
+    with pytest.raises(type(exc)):
+        vest.set(np.full(N, 9))  # send 2: 5 units started, then the exception
+    assert len(_running_actuators(emu)) == 5
+    assert not vest.state_known
+    vest.set(np.zeros(N, int))  # must not diff against the guess "all stopped"
+    assert _running_actuators(emu) == {}
+    vest.close()
+    assert emu.running() == {}
+
+
+def test_open_that_fails_closes_the_transport_again():
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _Flaky(VirtualTransport(emu, clock=lambda: 0.0), fail={1})
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=True)
+    with pytest.raises(VestError, match="stop-all was attempted"):
+        with vest:
+            pass  # pragma: no cover - never entered
+    assert not tr.is_open and not vest.is_open
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_close_over_a_transport_that_is_no_longer_open_is_an_error():
+    vest, emu, _ = _vest()
+    vest.set(np.full(N, 3))
+    vest.transport.close()  # e.g. a link lost for good
+    with pytest.raises(VestError, match="no longer open.*may still be running"):
+        vest.close()
+    assert len(_running_actuators(emu)) == N  # and indeed they still run
+
+
+def test_failed_stops_on_exit_are_noted_on_the_original_exception():
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _Flaky(VirtualTransport(emu, clock=lambda: 0.0), fail={3, 4})
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=False)
+    with pytest.raises(ZeroDivisionError) as info:
+        with vest:
+            vest.set(np.full(N, 5))
+            1 / 0  # noqa: B018
+    assert any("may still be running" in n for n in getattr(info.value, "__notes__", []))
+
+
+class _SignalDuringClose(Transport):
+    """Wraps a VirtualTransport; once armed, the next send raises SIGINT at itself first."""
+
+    name = "signal-during-close"
+
+    def __init__(self, inner):
+        self.inner, self.armed = inner, False
+
+    def open(self):
+        self.inner.open()
+
+    def close(self):
+        self.inner.close()
+
+    @property
+    def is_open(self):
+        return self.inner.is_open
+
+    def send(self, commands):
+        if self.armed:
+            self.armed = False
+            os.kill(os.getpid(), signal.SIGINT)  # the handler runs at the next bytecode
+            time.sleep(0.05)
+        return self.inner.send(commands)
+
+
+def test_ctrl_c_during_close_is_held_until_the_stops_are_out():
+    emu = VirtualVest.from_layout(LAYOUT)
+    tr = _SignalDuringClose(VirtualTransport(emu, clock=lambda: 0.0))
+    vest = Vest(LAYOUT, tr, keepalive_hz=0, install_signal_handlers=True)
+    vest.set(np.full(N, 6))
+    tr.armed = True
+    with pytest.raises(KeyboardInterrupt):
+        vest.close()
+    assert emu.running() == {}
+    assert not tr.is_open
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@pytest.mark.parametrize("hz", [float("inf"), float("nan"), -1.0])
+def test_keepalive_rate_must_be_finite(hz):
+    with pytest.raises(ValueError, match="keepalive_hz"):
+        Vest(LAYOUT, keepalive_hz=hz)
+
+
+def test_per_write_that_the_transport_would_ignore_is_refused():
+    tr = VirtualTransport(VirtualVest.from_layout(LAYOUT), per_write=10)
+    with pytest.raises(ValueError, match="per_write=20 differs .* per_write=10"):
+        Vest(LAYOUT, tr, per_write=20)
+    assert Vest(LAYOUT, tr, per_write=10).per_write == 10
+
+
+_CHILD_TERM_IN_CLOSE = textwrap.dedent(
+    """
+    import os, signal
+    import numpy as np
+    from aerohaptix.vest import Vest, Transport, builtin_layout
+
+    class Log(Transport):  # a SIGTERM arrives while close() sends its first stop
+        name = "log"
+        def __init__(self): self._open, self.closing = False, False
+        def open(self): self._open = True
+        def close(self): self._open = False
+        @property
+        def is_open(self): return self._open
+        def send(self, commands):
+            if self.closing:
+                self.closing = False
+                os.kill(os.getpid(), signal.SIGTERM)
+            for c in commands:
+                print(f"{c.chain} {c.address} {int(c.start)} {c.duty}", flush=True)
+
+    layout = builtin_layout()
+    tr = Log()
+    vest = Vest(layout, tr, keepalive_hz=0)
+    vest.set(np.full(len(layout), 7))
+    tr.closing = True
+    vest.close()
+    print("not killed", flush=True)
+    """
+)
+
+
+def test_sigterm_during_close_waits_for_the_stops():
+    env = dict(os.environ, PYTHONPATH=SRC)
+    p = subprocess.run(
+        [sys.executable, "-c", _CHILD_TERM_IN_CLOSE], capture_output=True, text=True, env=env,
+        timeout=60,
+    )
+    lines = p.stdout.strip().splitlines()
+    assert "not killed" not in lines
+    assert p.returncode == -signal.SIGTERM, p.stderr
+    state = _final_states(lines)
+    assert state and not any(state.values()), state

@@ -91,3 +91,9 @@ def test_scan_lists_devices(monkeypatch):
     )
     r = _run("scan")
     assert r.exit_code == 0 and "AA:BB:CC:DD:EE:FF" in r.output and "-40" in r.output
+
+
+def test_latency_per_write_reaches_the_budget_too():
+    r = _run("latency", "--per-write", "20")
+    assert r.exit_code == 0, r.output
+    assert "(2 writes," in r.output and "(4 writes," not in r.output

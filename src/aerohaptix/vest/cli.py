@@ -342,7 +342,7 @@ def latency(
         fw = firmware or lay.firmware
         firmware_profile(fw)  # validates the name
         console = Console()
-        budget = lat.latency_budget(lay, firmware=fw)
+        budget = lat.latency_budget(lay, firmware=fw, per_write=per_write)
         t = Table("stage", "this project (ms)", "paper (ms)", "source",
                   title=f"End-to-end budget (layout {lay.name}, firmware {fw})")
         for r in budget.rows:

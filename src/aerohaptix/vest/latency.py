@@ -307,6 +307,7 @@ def latency_budget(
     ble_latency_s: float = BLE_LATENCY_S,
     hop_processing_s: float = HOP_PROCESSING_S,
     units: int | None = None,
+    per_write: int = BLE_PER_WRITE_DEFAULT,
 ) -> LatencyBudget:
     """The paper's end-to-end budget with the chain part emulated.
 
@@ -315,7 +316,8 @@ def latency_budget(
     figure). Input and processing are the paper's measurements (nothing here
     can emulate a gamepad); Bluetooth is the virtual link's latency. With a
     ``layout``, a second total covers a full update of all its actuators
-    through the virtual link, in farthest-first order.
+    through the virtual link, in farthest-first order, ``per_write`` commands
+    per BLE write.
     """
     fw_name = firmware or (layout.firmware if layout is not None else "v1")
     profile = firmware_profile(fw_name)
@@ -334,7 +336,8 @@ def latency_budget(
     full_total = None
     if layout is not None:
         full = full_update_latency(
-            layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s
+            layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s,
+            per_write=per_write,
         )
         rows.append(
             BudgetRow(

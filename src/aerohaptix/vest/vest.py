@@ -70,18 +70,32 @@ _PREVIOUS: dict[int, Any] = {}
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _ATEXIT_REGISTERED = False
 _REGISTRY_LOCK = threading.Lock()
+_MAIN_CLOSING = [0]  # depth of Vest.close() calls running in the main thread
+_DEFERRED: list[tuple[int, Any]] = []  # (signal, previous handler) held back meanwhile
 
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:
-    """Stop every open vest, then do what the previous handler would have done."""
-    terminating = signum != signal.SIGINT
+    """Stop every open vest, then do what the previous handler would have done.
+
+    While the main thread is inside :meth:`Vest.close` (sending the stops), the
+    signal is held back and acted on when that close has finished: a second
+    Ctrl-C or a SIGTERM must not cut the stop-all short.
+    """
     prev = _PREVIOUS.get(signum, signal.SIG_DFL)  # before close() restores (and forgets) it
+    if _MAIN_CLOSING[0]:
+        if all(s != signum for s, _ in _DEFERRED):
+            _DEFERRED.append((signum, prev))
+        return
+    _handle_signal(signum, frame, prev)
+
+
+def _handle_signal(signum: int, frame: FrameType | None, prev: Any) -> None:
+    terminating = signum != signal.SIGINT
     for v in list(_OPEN):
         try:
+            v._emergency_stop()
             if terminating:
                 v.close()
-            else:
-                v._emergency_stop()
         except BaseException:  # the signal must still reach its target
             pass
     if callable(prev):
@@ -93,6 +107,15 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt
     signal.signal(signum, signal.SIG_DFL)
     os.kill(os.getpid(), signum)
+
+
+def _deliver_deferred() -> None:
+    """Act on the signals held back while the main thread was closing a vest."""
+    # terminating signals first: a KeyboardInterrupt from SIGINT would leave them pending
+    _DEFERRED.sort(key=lambda sp: sp[0] == signal.SIGINT)
+    while _DEFERRED and not _MAIN_CLOSING[0]:
+        signum, prev = _DEFERRED.pop(0)
+        _handle_signal(signum, None, prev)
 
 
 def _close_all() -> None:
@@ -140,7 +163,9 @@ class Vest:
     every actuator, or per actuator (sequence in layout order or mapping id ->
     index). ``keepalive_hz``: state re-sends per second (0 disables);
     ``keepalive_stops``: stopped actuators re-stopped per tick (default: one
-    BLE write's worth). ``order``: ``"farthest-first"`` or ``"naive"``.
+    BLE write's worth). ``per_write``: commands per BLE write, used to size a
+    keep-alive tick (default and only allowed value when the transport has one:
+    the transport's own). ``order``: ``"farthest-first"`` or ``"naive"``.
     ``stop_repeats``: how many times close sends its stop-all (the chain may
     lose bytes). Opens on :meth:`open`, on entering ``with``, or on the first
     :meth:`set`.
@@ -162,8 +187,8 @@ class Vest:
         self.layout = layout if isinstance(layout, Layout) else load_layout(layout)
         if order not in ORDERS:
             raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
-        if not float(keepalive_hz) >= 0.0:
-            raise ValueError(f"keepalive_hz must be >= 0, got {keepalive_hz!r}")
+        if not 0.0 <= float(keepalive_hz) < float("inf"):
+            raise ValueError(f"keepalive_hz must be a finite number >= 0, got {keepalive_hz!r}")
         if isinstance(stop_repeats, bool) or not isinstance(stop_repeats, int) or stop_repeats < 1:
             raise ValueError(f"stop_repeats must be an integer >= 1, got {stop_repeats!r}")
         if transport is None or transport == "virtual":
@@ -175,8 +200,15 @@ class Vest:
         if not isinstance(transport, Transport):
             raise ValueError(f"transport must be a Transport, a kind or None, got {transport!r}")
         self.transport = transport
+        tr_per_write = getattr(transport, "per_write", None)
         if per_write is None:
-            per_write = int(getattr(transport, "per_write", BLE_PER_WRITE_DEFAULT))
+            per_write = int(tr_per_write if tr_per_write is not None else BLE_PER_WRITE_DEFAULT)
+        elif tr_per_write is not None and per_write != tr_per_write:
+            # the transport packs the writes; a different figure here would be silently ignored
+            raise ValueError(
+                f"per_write={per_write!r} differs from the transport's per_write={tr_per_write!r}; "
+                "set it on the transport"
+            )
         if isinstance(per_write, bool) or not isinstance(per_write, int) or not 1 <= per_write <= 20:
             raise ValueError(f"per_write must be an integer in 1..20, got {per_write!r}")
         self.per_write = per_write
@@ -267,50 +299,88 @@ class Vest:
                 raise VestError(f"cannot open the vest: {err}") from err
             self._opened = True
             _register(self, self.install_signal_handlers)
-            self._send(self._startup + tuple(self._ordered_all_stops()))
+            try:
+                self._send(self._startup + tuple(self._ordered_all_stops()))
+            except BaseException:
+                # do not leave a half-open vest (and an open port) behind
+                try:
+                    self.close()
+                except VestError:
+                    pass
+                raise
             self._known = True
-        if self.keepalive_hz > 0:
-            self._ka_stop.clear()
-            self._ka_thread = threading.Thread(
-                target=self._keepalive_loop, name="aerohaptix-vest-keepalive", daemon=True
-            )
-            self._ka_thread.start()
+            if self.keepalive_hz > 0:  # under the lock: a concurrent close() sees the thread
+                self._ka_stop.clear()
+                self._ka_thread = threading.Thread(
+                    target=self._keepalive_loop, name="aerohaptix-vest-keepalive", daemon=True
+                )
+                self._ka_thread.start()
         return self
 
     def close(self) -> None:
         """Stop every actuator and the start-up units, stop keep-alive, close the transport.
 
-        Idempotent. A failure to send the stops raises :class:`VestError` after
-        the transport has been closed.
+        Idempotent. Raises :class:`VestError` (after the transport has been
+        closed) when the stops could not be delivered: a failed send, a
+        transport that is no longer open, or a transport whose own close
+        reports unconfirmed stops. Signals reaching the main thread meanwhile
+        are acted on once the stops are out.
         """
         with self._lock:
             if self._closed:
                 return
             self._closed = True
+        in_main = threading.current_thread() is threading.main_thread()
+        if in_main:
+            _MAIN_CLOSING[0] += 1
+        try:
+            self._close()
+        finally:
+            if in_main:
+                _MAIN_CLOSING[0] -= 1
+                _deliver_deferred()
+
+    def _close(self) -> None:
         self._ka_stop.set()
         t = self._ka_thread
         if t is not None and t is not threading.current_thread():
             t.join(timeout=2.0)
-        error: BaseException | None = None
+        error: BaseException | str | None = None
         with self._lock:
             try:
-                if self._opened and self.transport.is_open:
+                if self._opened:
                     stops = tuple(self._ordered_all_stops()) + self._startup_stops
-                    for _ in range(self.stop_repeats):
-                        try:
-                            self.transport.send(stops)
-                        except TransportError as err:
-                            error = err
-                            break
+                    if not self.transport.is_open:
+                        error = "the transport is no longer open, so no stop could be sent"
+                    else:
+                        for _ in range(self.stop_repeats):
+                            try:
+                                self.transport.send(stops)
+                            except TransportError as err:
+                                error = err
+                                break
+                            except BaseException:
+                                # not a transport failure (a bug, an interruption outside the
+                                # main thread's signal handling): one more try, then let it through
+                                try:
+                                    self.transport.send(stops)
+                                except BaseException:
+                                    pass
+                                raise
                     self._levels[:] = 0
             finally:
                 try:
                     self.transport.close()
+                except TransportError as err:
+                    error = error or err
                 finally:
                     _unregister(self)
         if error is not None:
             self._known = False
-            raise VestError(f"stopping the vest on close failed: {error}") from error
+            cause = error if isinstance(error, BaseException) else None
+            raise VestError(
+                f"stopping the vest on close failed: {error}; actuators may still be running"
+            ) from cause
 
     def __enter__(self) -> Vest:
         return self.open()
@@ -323,9 +393,10 @@ class Vest:
     ) -> None:
         try:
             self.close()
-        except VestError:
+        except VestError as err:
             if exc is None:
                 raise
+            exc.add_note(f"while handling it, {err}")
 
     def __del__(self) -> None:  # last resort; close() is the real path
         try:
@@ -457,6 +528,12 @@ class Vest:
                 f"sending {len(cmds)} command(s) failed ({err}); stop-all was attempted and "
                 "the vest's state is unknown"
             ) from err
+        except BaseException:
+            # any other exception (a transport bug, KeyboardInterrupt) may have cut
+            # the batch short: what the units do is unknown, so the next set() or
+            # keep-alive tick re-sends everything instead of diffing against a guess
+            self._known = False
+            raise
 
     def _fail(self) -> None:
         """After a transport failure: try one stop-all, then mark the state unknown."""
@@ -468,8 +545,12 @@ class Vest:
         self._known = False
 
     def _emergency_stop(self) -> None:
-        """Stop everything from a signal handler (re-entrant: the lock is an RLock)."""
-        if not self._opened or self._closed:
+        """Stop everything from a signal handler (re-entrant: the lock is an RLock).
+
+        Also while another thread is closing the vest: as long as the transport
+        is open, a stop can still get out.
+        """
+        if not self._opened or not self.transport.is_open:
             return
         with self._lock:
             try:

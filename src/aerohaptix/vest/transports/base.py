@@ -85,8 +85,13 @@ def make_transport(kind: str = "virtual", **options: Any) -> Transport:
 
     ``options`` go to the transport's constructor (for ``"virtual"`` a
     ``layout=`` option builds the emulator from that layout). An unknown kind
-    raises ``ValueError`` listing the known ones.
+    raises ``ValueError`` listing the known ones; so does a missing or unknown
+    option (e.g. ``"serial"`` without ``port=``).
     """
+    if kind not in TRANSPORT_KINDS:
+        known = ", ".join(repr(k) for k in TRANSPORT_KINDS)
+        raise ValueError(f"unknown transport kind {kind!r}; known: {known}")
+    cls: type[Transport]
     if kind == "virtual":
         from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
 
@@ -95,14 +100,16 @@ def make_transport(kind: str = "virtual", **options: Any) -> Transport:
             if options.get("vest") is not None:
                 raise ValueError("make_transport: give either layout= or vest=, not both")
             options["vest"] = VirtualVest.from_layout(layout)
-        return VirtualTransport(**options)
-    if kind == "ble":
+        cls = VirtualTransport
+    elif kind == "ble":
         from aerohaptix.vest.transports.ble import BleTransport
 
-        return BleTransport(**options)
-    if kind == "serial":
+        cls = BleTransport
+    else:
         from aerohaptix.vest.transports.serial import SerialTransport
 
-        return SerialTransport(**options)
-    known = ", ".join(repr(k) for k in TRANSPORT_KINDS)
-    raise ValueError(f"unknown transport kind {kind!r}; known: {known}")
+        cls = SerialTransport
+    try:
+        return cls(**options)
+    except TypeError as err:  # a missing or unknown option is bad input, not a crash
+        raise ValueError(f"make_transport({kind!r}): {err}") from None

@@ -62,6 +62,8 @@ Scanner = Callable[..., Awaitable[Any]]
 (a ``BLEDevice`` or an address) or ``None`` when nothing matched."""
 
 _MAX_BACKOFF_HISTORY = 32
+_HURRY_PAUSE_S = 0.05
+"""Pause between reconnect attempts while close() waits for its stops (no back-off)."""
 
 
 class BleDeviceRecord(NamedTuple):
@@ -307,6 +309,7 @@ class BleTransport(Transport):
         self._loop: asyncio.AbstractEventLoop | None = None
         self._wake: asyncio.Event | None = None
         self._stop_evt: asyncio.Event | None = None
+        self._hurry: asyncio.Event | None = None  # set by close(): reconnect now, no back-off
         self._opened = threading.Event()
         self._open_error: BaseException | None = None
         self._client: Any = None
@@ -423,9 +426,11 @@ class BleTransport(Transport):
     def close(self) -> None:
         """Stop every unit this transport ever started, then disconnect.
 
-        Best effort and bounded by ``close_timeout``: if the stops cannot be
-        written in time (no link), a warning is logged and :attr:`stats` keeps
-        the number still pending. Calling it twice is harmless.
+        Bounded by ``close_timeout``: a link that is down is retried at once
+        (no back-off wait) while the stops are pending. If they cannot be
+        written in time, the transport still shuts down, :attr:`stats` keeps the
+        number still pending, and :class:`TransportError` is raised: units may
+        still be running and the caller must know. Calling it twice is harmless.
         """
         if self._thread is None or not self._running:
             return
@@ -435,17 +440,29 @@ class BleTransport(Transport):
                 self._wanted[key] = stop
                 self._pending[key] = stop
         self._poke()
-        if not self.flush(self.close_timeout):
-            n = len(self._pending) + self._in_flight
+        loop, hurry = self._loop, self._hurry
+        if loop is not None and hurry is not None:
+            try:
+                loop.call_soon_threadsafe(hurry.set)
+            except RuntimeError:  # loop already closed
+                pass
+        confirmed = self.flush(self.close_timeout)
+        n = len(self._pending) + self._in_flight
+        reason = self._last_error or "no link"
+        self._request_stop()
+        self._thread.join(self.close_timeout + self.write_timeout + 1.0)
+        self._running = False
+        if not confirmed:
             _log.warning(
                 "BLE close: stop commands for %d unit(s) not confirmed within %.1f s (%s)",
                 n,
                 self.close_timeout,
-                self._last_error or "no link",
+                reason,
             )
-        self._request_stop()
-        self._thread.join(self.close_timeout + self.write_timeout + 1.0)
-        self._running = False
+            raise _error(
+                f"stop commands for {n} unit(s) not confirmed within {self.close_timeout:g} s "
+                f"({reason}); those units may still be running"
+            )
 
     def __repr__(self) -> str:
         target = self.address or self.device_name or self.service_uuid
@@ -625,15 +642,25 @@ class BleTransport(Transport):
             self._pending = restored
 
     async def _sleep_or_stop(self, delay: float) -> None:
-        assert self._stop_evt is not None
+        """Back-off wait, cut short by a stop request or by close() (stops are pending)."""
+        assert self._stop_evt is not None and self._hurry is not None
+        if self._hurry.is_set():  # closing: retry soon, but never in a tight loop
+            try:
+                await asyncio.wait_for(self._stop_evt.wait(), min(delay, _HURRY_PAUSE_S))
+            except TimeoutError:
+                pass
+            return
+        waits = [asyncio.ensure_future(e.wait()) for e in (self._stop_evt, self._hurry)]
         try:
-            await asyncio.wait_for(self._stop_evt.wait(), delay)
-        except TimeoutError:
-            pass
+            await asyncio.wait(waits, timeout=delay, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for w in waits:
+                w.cancel()
 
     async def _run(self) -> None:
         self._wake = asyncio.Event()
         self._stop_evt = asyncio.Event()
+        self._hurry = asyncio.Event()
         try:
             await self._connect()
         except BaseException as err:

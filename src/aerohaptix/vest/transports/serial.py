@@ -203,23 +203,34 @@ class SerialTransport(Transport):
         self.bytes_written += len(data)
 
     def close(self) -> None:
-        """Stop every unit ever started (best effort), then close the port."""
+        """Stop every unit ever started, then close the port.
+
+        The port is closed whatever happens; if the stops could not be written,
+        :class:`TransportError` is raised afterwards (units may still be running).
+        """
         ser = self._ser
         if ser is None:
             return
+        failed: TransportError | None = None
         try:
             if self._started and self.is_open:
                 stops = [BleCommand(g, a, False) for g, a in sorted(self._started)]
                 try:
                     self.send(stops)
-                except TransportError:
-                    pass
+                except TransportError as err:
+                    failed = err
         finally:
             self._ser = None
             try:
                 ser.close()
             except Exception:  # noqa: BLE001 - closing is best effort
                 pass
+        if failed is not None:
+            raise TransportError(
+                "serial",
+                f"closed {self.port}, but the stops for {len(self._started)} unit(s) could not "
+                f"be written ({failed.reason}); those units may still be running",
+            ) from failed
 
     def __repr__(self) -> str:
         extra = f", chain={self.chain}" if self.mode == "chain" else ""
