@@ -33,6 +33,7 @@ from aerohaptix.layoutopt.collect import (
     remaining_trials,
     run_collection,
     study_layout,
+    torn_path,
 )
 from aerohaptix.layoutopt.pointing import (
     PointingError,
@@ -218,9 +219,14 @@ def test_torn_last_line_is_dropped_and_replayed(layout, tmp_path: Path) -> None:
     x, y, z = small.actuators[small.index_of(t0.actuator)].position
     dataset.append_row(out, {"participant": "P03", "actuator": t0.actuator, "repetition": 0,
                              "x": x, "y": y, "z": z, "theta": 1.0, "phi": 0.5, "time": 1.0})
+    torn = f"P03,{plan.trials[1].actuator},0,0.1,0.2"
     with open(out, "a", encoding="utf-8") as fh:
-        fh.write(f"P03,{plan.trials[1].actuator},0,0.1,0.2")  # crash mid-line
-    assert recorded_trials(out, "P03") == {t0}
+        fh.write(torn)  # crash mid-line
+    with pytest.warns(RuntimeWarning, match="incomplete"):
+        assert recorded_trials(out, "P03") == {t0}
+    # nothing is deleted: the cut-off bytes are kept beside the data set
+    assert torn_path(out).read_text(encoding="utf-8") == torn + "\n"
+    assert recorded_trials(out, "P03") == {t0}  # repaired once, no second warning needed
     hub = PointingHub()
     with PointingServer(hub, port=0) as server:
         bot = ScriptedWebSocketParticipant(server.ws_url)
@@ -575,3 +581,70 @@ def test_angles_from_direction_convention() -> None:
     assert np.allclose(angles_from_direction((0, 1, 0)), (math.pi / 2, math.pi / 2))
     assert np.allclose(angles_from_direction((0, 0, 1))[0], 0.0)
     assert np.allclose(angles_from_direction((-1, 0, 0)), (math.pi / 2, math.pi))
+
+
+class _ScriptedPointer:
+    """An in-process PointerLike: answers answer_for(...) at once, or fails on trial ``fail_at``."""
+
+    def __init__(self, plan: TrialPlan, fail_at: int | None = None) -> None:
+        self.plan, self.fail_at, self.closed = plan, fail_at, False
+
+    def announce(self, state, index, total, completed, **extra) -> None:
+        pass
+
+    def new_trial(self) -> None:
+        pass
+
+    def wait_direction(self, trial, timeout=None):
+        from aerohaptix.layoutopt.pointing import PointedDirection
+
+        if trial == self.fail_at:
+            raise ConnectionError("tracker lost")
+        t = self.plan.trials[trial]
+        theta, phi = answer_for(t.actuator, t.repetition)
+        s = math.sin(theta)
+        return PointedDirection((s * math.cos(phi), s * math.sin(phi), math.cos(theta)),
+                                theta, phi, trial, "test", 0.0)
+
+    def wait_continue(self, timeout) -> bool:
+        return True
+
+
+def _units_left_on(sent) -> set:
+    on: set = set()
+    for c in sent:
+        if c.address == 0:
+            continue
+        (on.add if c.start else on.discard)((c.chain, c.address))
+    return on
+
+
+@pytest.mark.parametrize("where", ["cue", "pointer"])
+def test_every_exit_path_leaves_the_vest_off_while_it_is_still_open(layout, tmp_path, where):
+    """Ctrl-C in the middle of a cue, or a pointing input that fails: the runner itself
+    stops the vest (checked before Vest.close could do it) and nothing recorded is lost."""
+    small = layout.__class__(layout.name, layout.firmware, layout.actuators[:5], layout.startup)
+    out = tmp_path / "x.csv"
+    plan = load_or_make_plan(small, "P09", out, repetitions=1)
+    cues = {"n": 0}
+
+    def sleep(_s: float) -> None:
+        cues["n"] += 1
+        if where == "cue" and cues["n"] == 3:
+            raise KeyboardInterrupt  # while the third cue vibrates
+
+    pointer = _ScriptedPointer(plan, fail_at=2 if where == "pointer" else None)
+    vest, transport, emulator = make_vest(small)
+    with vest:
+        with pytest.raises(KeyboardInterrupt if where == "cue" else ConnectionError):
+            run_collection(vest, small, pointer, out, "P09", repetitions=1, settings=FAST,
+                           sleep=sleep)
+        assert _units_left_on(transport.sent) == set()
+        vibrating = {u for u in emulator.running() if u[1] != 0}  # address 0: converters
+        assert vibrating == set() and vest.is_open
+    assert len(dataset.read_dataset(out)) == 2  # trials 1 and 2 were saved before the stop
+    vest, _, _ = make_vest(small)
+    with vest:
+        result = run_collection(vest, small, _ScriptedPointer(plan), out, "P09", repetitions=1,
+                                settings=FAST, sleep=lambda s: None)
+    assert result.complete and result.already_recorded == 2 and result.recorded == 3

@@ -142,3 +142,25 @@ def test_bad_mesh_paths(tmp_path):
         load_body_mesh(tmp_path / "a.fbx")
     with pytest.raises(BodyError, match="no such file"):
         load_body_mesh(tmp_path / "a.stl")
+
+
+def test_initial_grid_back_sides_and_shoulders_are_8cm_apart():
+    g = initial_grid(BODY)
+    pos, regions = g.positions, np.array(g.regions)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(46)
+    back = regions == "back"
+    assert np.all(np.abs(d.min(axis=1)[back] - 0.08) < 0.006)
+    assert np.all(pos[back, 0] < 0)
+    for side, sgn in (("left", 1), ("right", -1)):
+        s = pos[regions == side]
+        steps = np.linalg.norm(np.diff(s, axis=0), axis=1)
+        assert np.all(np.abs(steps - 0.08) < 0.01), steps
+        assert np.all(sgn * s[:, 1] > 0.1)  # on the side, not the front or back
+        assert s[:, 2].min() < BODY.waist_z + 0.04  # the lowest one is at the waist
+    for sh, sgn in (("left-shoulder", 1), ("right-shoulder", -1)):
+        s = pos[regions == sh]
+        assert abs(np.linalg.norm(s[0] - s[1]) - 0.08) < 0.02
+        assert np.all(s[:, 2] > BODY.shoulder_z - 0.05) and np.all(sgn * s[:, 1] > 0)
+    # mirror symmetric about the sagittal plane
+    mirrored = pos * [1, -1, 1]
+    assert np.max(np.min(np.linalg.norm(mirrored[:, None] - pos[None], axis=2), axis=1)) < 1e-6

@@ -39,11 +39,21 @@ def test_pipeline(tmp_path, capsys):
                  "--json", str(js)]) == 0
     rows = json.loads(js.read_text())
     assert [r["layout"] for r in rows] == ["uniform-46", "p01"]
+    assert "2 held-out synthetic participant(s)" in capsys.readouterr().out
     assert main(["layout", "evaluate", str(lay), "--data", str(data), "--holdout", "S00",
                  "--directions", "200"]) == 0
+    assert f"1 held-out participant(s) of {data}" in capsys.readouterr().out
+    # S01 was in the fit: evaluating on every participant of the file is not "held out"
+    assert main(["layout", "evaluate", str(lay), "--data", str(data), "--directions", "200",
+                 "--no-uniform"]) == 0
+    out = capsys.readouterr()
+    assert f"all 2 participant(s) of {data}" in out.out and "warning" not in out.err
+    # a layout made for another body is flagged
+    assert main(["layout", "evaluate", str(lay), "--synthetic", "1", "--directions", "50",
+                 "--chest", "1.2"]) == 0
+    assert "cm off this body" in capsys.readouterr().err
     figs = tmp_path / "figs"
-    assert main(["layout", "plot", str(lay), "--data", str(data), "-o", str(figs),
-                 "--synthetic", "1"]) == 0
+    assert main(["layout", "plot", str(lay), "-o", str(figs), "--synthetic", "1"]) == 0
     assert {p.name for p in figs.iterdir()} == {"layout.png", "coverage.png", "perceived.png"}
 
 
@@ -56,6 +66,16 @@ def test_bad_input_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "row 1" in err and "theta" in err
     assert main(["layout", "synth", "-o", str(tmp_path / "d.csv"), "--chest", "9"]) == 2
+    good = tmp_path / "good.csv"
+    good.write_text("participant,actuator,repetition,x,y,z,theta,phi,time\n"
+                    "P1,0,0,0.1,0,0,1.5,0,0\nP1,1,0,0,0.1,0,1.5,1.5,1\n")
+    capsys.readouterr()
+    assert main(["layout", "fit", str(good), "-o", str(tmp_path / "m.pt"), "-x", "P9"]) == 2
+    err = capsys.readouterr().err
+    assert str(good) in err and "P9" in err and "['P1']" in err
+    assert not (tmp_path / "m.pt").exists()
+    assert main(["layout", "evaluate", "aerohaptix-32", "--holdout", "P1"]) == 2
+    assert "--data" in capsys.readouterr().err
 
 
 def test_collect_is_mounted(capsys):

@@ -153,3 +153,14 @@ def test_circular_sd_is_rotation_invariant(angles, shift):
     if circular_sd(a) < 1.0:
         d = (m1 - m0 - shift + math.pi) % (2 * math.pi) - math.pi
         assert abs(d) < 1e-6
+
+
+def test_a_trial_recorded_twice_is_an_error_naming_both_rows():
+    rows = [_row(repetition=0), _row(repetition=1), _row(actuator=1), _row(repetition=1)]
+    with pytest.raises(DatasetError) as ei:
+        validate(_df(rows), source="twice.csv")
+    err = ei.value
+    assert err.row == 4 and err.field == "repetition" and err.value == 1
+    assert "twice.csv" in str(err) and "row 2" in str(err)
+    validate(_df(rows[:3]))  # the same keys for another participant are fine
+    validate(_df([*rows[:3], _row(participant="P2", repetition=1)]))

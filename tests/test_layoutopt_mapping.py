@@ -105,3 +105,31 @@ def test_unbiased_fit_inverts_the_grid():
     pred = m.predict(df["theta"].to_numpy(), df["phi"].to_numpy())
     err = np.linalg.norm(pred - df[["x", "y", "z"]].to_numpy(), axis=1)
     assert np.median(err) < 0.02
+
+
+def test_the_network_is_five_hidden_layers_of_64_relu_and_reports_progress():
+    import torch
+
+    seen = []
+    m = fit_mapping(DATA, MappingConfig(epochs=20, threads=1),
+                    progress=lambda e, rec: seen.append((e, set(rec))), progress_every=5)
+    linear = [x for x in m.net if isinstance(x, torch.nn.Linear)]
+    relu = [x for x in m.net if isinstance(x, torch.nn.ReLU)]
+    assert [lay.out_features for lay in linear] == [64] * 5 + [3] and len(relu) == 5
+    assert linear[0].in_features == 3  # (theta - pi/2, sin phi, cos phi)
+    assert [e for e, _ in seen] == [5, 10, 15, 20]
+    assert seen[0][1] >= {"loss", "mse", "tv"}
+
+
+def test_total_variation_is_the_jacobian_norm_wrt_theta_and_phi():
+    """|grad f| from autograd equals finite differences of predict in (theta, phi), metres/rad."""
+    m = fit_mapping(DATA, MappingConfig(epochs=30, seed=3, threads=1))
+    rng = np.random.default_rng(0)
+    th, ph = rng.uniform(0.4, 2.6, 12), rng.uniform(-3.0, 3.0, 12)
+    h = 1e-3
+    jt = (m.predict(th + h, ph) - m.predict(th - h, ph)) / (2 * h)
+    jp = (m.predict(th, ph + h) - m.predict(th, ph - h)) / (2 * h)
+    fd = np.sqrt(np.sum(jt**2 + jp**2, axis=1))
+    each = [total_variation(m, [t], [p]) for t, p in zip(th, ph, strict=True)]
+    assert np.allclose(each, fd, rtol=0.05, atol=1e-4)
+    assert total_variation(m, th, ph) == pytest.approx(fd.mean(), rel=0.05)

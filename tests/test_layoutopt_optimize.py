@@ -20,7 +20,11 @@ from aerohaptix.layoutopt.optimize import (  # noqa: E402
     optimize_layout,
     paper_directions,
 )
-from aerohaptix.layoutopt.synthetic import SyntheticParticipant, synthesize_dataset  # noqa: E402
+from aerohaptix.layoutopt.synthetic import (  # noqa: E402
+    SyntheticParticipant,
+    synthesize_dataset,
+    unit_vectors,
+)
 from aerohaptix.protocol import MAX_ADDRESS, MAX_CHAIN, firmware_profile  # noqa: E402
 from aerohaptix.vest.layout import load_layout, save_layout  # noqa: E402
 
@@ -119,3 +123,25 @@ def test_grid_layout_is_a_vest_layout():
     lay = grid_layout(BODY)
     assert len(lay) == 46 and lay.positions is not None
     assert np.allclose(np.linalg.norm(lay.directions, axis=1), 1.0)
+
+
+def test_optimised_layout_corrects_a_known_bias():
+    """A biased, noise-free participant: each unit goes where they feel its direction.
+
+    Placing the 32 directions where they physically point (no correction) leaves this
+    participant's midline attraction and elevation compression in every unit (about 10
+    deg); fitting on their percepts and placing through f must at least halve it.
+    """
+    who = SyntheticParticipant("B00", midline_attraction=0.35, elevation_compression=0.75)
+    df = synthesize_dataset([who], BODY, repetitions=1, seed=0)
+    res = optimize_layout(fit_mapping(df, MappingConfig(epochs=300, seed=0, threads=1)), BODY)
+    d = unit_vectors(res.theta, res.phi)
+    geometric, hit = BODY.raycast(np.tile(BODY.reference, (len(d), 1)), d)
+    assert hit.all()
+
+    def felt_error(pos):
+        return np.degrees(np.arccos(np.clip(np.sum(who.mean_direction(BODY, pos) * d, 1), -1, 1)))
+
+    uncorrected, corrected = felt_error(geometric), felt_error(res.positions)
+    assert uncorrected.mean() > 7.0
+    assert corrected.mean() < 0.6 * uncorrected.mean(), (corrected.mean(), uncorrected.mean())

@@ -10,6 +10,7 @@ import pytest
 from aerohaptix.layoutopt.body import ParametricBody, geometric_direction, initial_grid
 from aerohaptix.layoutopt.dataset import mean_spreads, validate
 from aerohaptix.layoutopt.synthetic import (
+    PopulationModel,
     SyntheticParticipant,
     angles_of,
     make_participants,
@@ -64,11 +65,30 @@ def test_dataset_follows_the_schema_and_protocol():
     assert df.equals(again)
 
 
+def _spreads(population=None, seeds=range(6)):
+    """Mean (theta SD, phi circular SD) of 10-participant x 46 x 5 studies over seeds."""
+    r = [mean_spreads(synthesize_dataset(make_participants(10, seed=s, population=population),
+                                         BODY, GRID.positions, seed=s)) for s in seeds]
+    return tuple(np.mean(r, axis=0))
+
+
+def _near_paper(sd_theta, sd_phi):
+    # one seed varies by SD 0.012 / 0.036 rad; the mean of six by about 0.005 / 0.015
+    return abs(sd_theta - 0.18) < 0.015 and abs(sd_phi - 0.53) < 0.04
+
+
 def test_defaults_reproduce_the_papers_spreads():
-    df = synthesize_dataset(make_participants(10, seed=0), BODY, seed=0)
-    sd_theta, sd_phi = mean_spreads(df)
-    assert sd_theta == pytest.approx(0.18, abs=0.03)
-    assert sd_phi == pytest.approx(0.53, abs=0.08)
+    sd_theta, sd_phi = _spreads()
+    assert _near_paper(sd_theta, sd_phi), (sd_theta, sd_phi)
+    one = mean_spreads(synthesize_dataset(make_participants(10, seed=0), BODY, seed=0))
+    assert one == pytest.approx((0.18, 0.53), abs=0.05)
+
+
+@pytest.mark.parametrize("kw", [{"noise_theta": 0.24}, {"noise_phi": 0.63},
+                                {"noise_theta": 0.11, "noise_phi": 0.3}])
+def test_the_spread_check_fails_for_other_noise(kw):
+    """The check above is not vacuous: 1.5x (or 0.7x) the trial noise leaves its band."""
+    assert not _near_paper(*_spreads(PopulationModel(**kw)))
 
 
 @pytest.mark.parametrize("kw", [{"midline_attraction": 1.0}, {"elevation_compression": 0.0},

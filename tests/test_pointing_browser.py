@@ -163,6 +163,14 @@ def test_click_on_the_sphere_records_that_direction(chromium: DevTools, tmp_path
         try:
             # trial 1: the view as it opens; click a direction up-left-behind, confirm with Enter
             chromium.wait_for("window.aeroPointing.status.state === 'waiting'")
+            # not mirrored: the page opens behind the figure, so the body's right (-y) is on
+            # the screen's right and up is up (checks project() against the body frame,
+            # which the click round trip below cannot: it inverts project() itself)
+            side = {k: chromium.js(f"window.aeroPointing.project({json.dumps(v)})")
+                    for k, v in (("left", [0, 1, 0]), ("right", [0, -1, 0]),
+                                 ("up", [0, 0, 1]), ("down", [0, 0, -1]))}
+            assert side["right"]["x"] > side["left"]["x"] + 100
+            assert side["up"]["y"] < side["down"]["y"] - 100
             first = _unit(1.1, 2.4)
             p = chromium.js(f"window.aeroPointing.project({json.dumps(first)})")
             assert p["depth"] > 0.2  # on the visible half

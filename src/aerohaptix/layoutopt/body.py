@@ -585,9 +585,14 @@ def _arc_points(body: Body, z: float, offsets: np.ndarray, start: float) -> np.n
     m = 361
     al = start + np.linspace(-math.pi, math.pi, m)
     c = body.reference
-    o = np.tile([c[0], c[1], z], (m, 1))
-    d = np.stack([np.cos(al), np.sin(al), np.zeros(m)], 1)
-    pts, hit = body.raycast(o, d)
+    if isinstance(body, ParametricBody) and abs(c[0]) < 1e-12 and abs(c[1]) < 1e-12:
+        # horizontal rays from the axis hit the section at r(alpha, u) exactly (fast path)
+        pts = body.surface(np.full(m, float(body._u(np.array([z]))[0])), al)
+        hit = np.isfinite(pts).all(axis=1) & (np.hypot(pts[:, 0], pts[:, 1]) > 1e-6)
+    else:
+        o = np.tile([c[0], c[1], z], (m, 1))
+        d = np.stack([np.cos(al), np.sin(al), np.zeros(m)], 1)
+        pts, hit = body.raycast(o, d)
     if not hit.all():
         raise BodyError(f"body: cross section at z = {z:.3f} m is not closed around the axis")
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
@@ -610,6 +615,13 @@ def initial_grid(body: Body, spacing: float = 0.08) -> InitialGrid:
     """
     if not (0.02 <= spacing <= 0.15):
         raise BodyError(f"spacing must be in [0.02, 0.15] m, got {spacing!r}")
+    cache = body.__dict__.setdefault("_initial_grids", {})  # bodies are immutable
+    if float(spacing) not in cache:
+        cache[float(spacing)] = _initial_grid(body, float(spacing))
+    return cache[float(spacing)]
+
+
+def _initial_grid(body: Body, spacing: float) -> InitialGrid:
     zc = 0.5 * (body.waist_z + body.shoulder_z)
     rows = zc + (np.arange(6) - 2.5) * spacing
     cols = np.array([-spacing, 0.0, spacing])

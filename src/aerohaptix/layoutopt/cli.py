@@ -66,6 +66,40 @@ def _echo_table(df: Any) -> None:
     typer.echo(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
 
 
+def _check_on_body(body: Any, layouts: dict[str, Any], tolerance: float = 0.01) -> None:
+    """Warn when a layout's positions are off ``body`` (it was made for another body)."""
+    import numpy as np
+
+    for name, lay in layouts.items():
+        if lay.positions is None:
+            continue
+        off = float(np.max(np.abs(body.distance(np.asarray(lay.positions, float)))))
+        if off > tolerance:
+            typer.echo(f"warning: layout {name!r}: positions up to {100 * off:.1f} cm off this "
+                       "body; give the body options (--chest, --mesh, ...) it was optimised "
+                       "for, or the coverage is of the wrong body", err=True)
+
+
+def _perceivers(data: Path | None, holdout: list[str] | None, synthetic: int,
+                seed: int) -> tuple[list[Any], Any, str]:
+    """Participants to evaluate on, the data set (or None) and a label saying who they are."""
+    from aerohaptix.layoutopt.dataset import read_dataset
+    from aerohaptix.layoutopt.evaluate import data_perceivers
+    from aerohaptix.layoutopt.synthetic import make_participants
+
+    if data is None:
+        if holdout:
+            raise typer.BadParameter("--holdout names participants of --data; give --data")
+        people: list[Any] = make_participants(synthetic, seed, prefix="H")
+        return people, None, f"{len(people)} held-out synthetic participant(s) (seed {seed})"
+    df = read_dataset(data)
+    people = data_perceivers(df, participants=holdout or None, source=str(data))
+    if holdout:
+        return people, df, f"{len(people)} held-out participant(s) of {data}"
+    return people, df, (f"all {len(people)} participant(s) of {data} (held out only if the "
+                        "fit excluded them; see --holdout)")
+
+
 # --------------------------------------------------------------------------- commands
 
 
@@ -125,9 +159,15 @@ def fit(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from aerohaptix.layoutopt.dataset import read_dataset
-    from aerohaptix.layoutopt.mapping import MappingConfig, fit_mapping
+    from aerohaptix.layoutopt.mapping import MappingConfig, MappingError, fit_mapping
 
     df = read_dataset(data)
+    have = set(df["participant"])
+    for opt, names in (("--participant", participant), ("--exclude", exclude)):
+        unknown = sorted(set(names or ()) - have)
+        if unknown:  # before the progress bar starts
+            raise MappingError(f"{data}: {opt} {unknown} not in the data set (it has "
+                               f"{sorted(have)})")
     body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
     cfg = MappingConfig(epochs=epochs, lam=lam, lr=lr, seed=seed, encoding=encoding,
                         aggregate=aggregate, threads=threads)
@@ -141,7 +181,7 @@ def fit(
                        loss=f"loss {rec['loss']:.4f} mse {rec['mse']:.4f} tv {rec['tv']:.3f}")
 
         model = fit_mapping(df, cfg, participants=participant or None, exclude=exclude or None,
-                            body=body.to_dict(),
+                            body=body.to_dict(), source=str(data),
                             progress=progress, progress_every=max(1, epochs // 100))
     pt, side = model.save(out)
     typer.echo(f"wrote {pt} and {side} ({model.data['rows']} trials, participants "
@@ -176,8 +216,8 @@ def optimize(
     err = np.degrees(res.angular_errors(body))
     typer.echo(f"wrote {out}: {len(res.layout)} actuators on chains "
                f"{sorted(set(res.wiring.chains.tolist()))}, cable {res.wiring.total_cable:.2f} m; "
-               f"direction vs geometric direction of its place: mean {err.mean():.1f} deg, "
-               f"max {err.max():.1f} deg")
+               f"bias correction: a unit sits {err.mean():.1f} deg on average (max "
+               f"{err.max():.1f} deg) from where its direction physically points")
 
 
 @app.command("evaluate")
@@ -197,11 +237,13 @@ def evaluate(
     chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
     mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
 ) -> None:
-    """Angular error over the sphere for the uniform and the given layouts."""
-    from aerohaptix.layoutopt.dataset import read_dataset
-    from aerohaptix.layoutopt.evaluate import coverage, data_perceivers, sphere_directions
+    """Angular error over the sphere for the uniform and the given layouts.
+
+    Participants: synthetic ones drawn afresh (held out by construction), or those of
+    --data (only --holdout ones if given; use the participants the fit excluded).
+    """
+    from aerohaptix.layoutopt.evaluate import coverage, sphere_directions
     from aerohaptix.layoutopt.optimize import grid_layout
-    from aerohaptix.layoutopt.synthetic import make_participants
     from aerohaptix.vest.layout import load_layout
 
     body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
@@ -211,14 +253,13 @@ def evaluate(
     for item in layout:
         lay = load_layout(item)
         layouts[lay.name if lay.name not in layouts else item] = lay
-    if data is not None:
-        people: list[Any] = data_perceivers(read_dataset(data), participants=holdout or None)
-    else:
-        people = make_participants(synthetic, seed, prefix="H")
+    _check_on_body(body, {k: v for k, v in layouts.items() if k != "uniform-46"})
+    people, _, who = _perceivers(data, holdout, synthetic, seed)
     res = coverage(layouts, body, people, sphere_directions(directions, theta_max))
     table = res.table()
-    typer.echo(f"coverage on {len(people)} held-out participant(s), {len(res.directions)} "
-               "directions (degrees):")
+    typer.echo(f"coverage on {who}, {len(res.directions)} directions with theta <= "
+               f"{theta_max:.3f} rad; error = angle between a direction and what is felt "
+               "from the unit that renders it (degrees):")
     _echo_table(table)
     if json_out is not None:
         json_out.write_text(json.dumps(table.to_dict(orient="records"), indent=2) + "\n")
@@ -229,33 +270,39 @@ def plot(
     layout: Annotated[str, typer.Argument(help="Optimised layout file (with positions).")],
     out_dir: Annotated[Path, typer.Option("--out-dir", "-o", help="Folder for the PNGs.")] = Path("figures"),
     data: Annotated[Path | None, typer.Option(help="Data set for the per-actuator percepts "
-                                              "(and real held-out coverage).")] = None,
-    synthetic: Annotated[int, typer.Option(min=1, help="Held-out synthetic participants for "
-                                           "the coverage map (without --data).")] = 10,
-    seed: Annotated[int, typer.Option(min=0)] = 12345,
+                                              "and the coverage map (its participants).")] = None,
+    holdout: Annotated[list[str] | None, typer.Option(help="Coverage only on these participants "
+                                                      "of --data (those the fit excluded).")] = None,
+    synthetic: Annotated[int, typer.Option(min=1, help="Held-out synthetic participants "
+                                           "(without --data).")] = 10,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the synthetic participants.")] = 12345,
     chest: Chest = None, waist: Waist = None, shoulder: Shoulder = None, height: Height = None,
     mesh: Mesh = None, mesh_scale: MeshScale = 1.0, mesh_up: MeshUp = "z",
 ) -> None:
-    """Write layout.png (the paper's figure), coverage.png and perceived.png."""
+    """Write layout.png (the paper's figure), coverage.png and perceived.png.
+
+    perceived.png shows the trials of --data, or without it a synthetic study of the
+    held-out synthetic participants on the initial grid.
+    """
     from aerohaptix.layoutopt.body import initial_grid
-    from aerohaptix.layoutopt.dataset import read_dataset
-    from aerohaptix.layoutopt.evaluate import coverage, data_perceivers
+    from aerohaptix.layoutopt.evaluate import coverage
     from aerohaptix.layoutopt.optimize import grid_layout
     from aerohaptix.layoutopt.plot import plot_coverage, plot_layout, plot_perceived
-    from aerohaptix.layoutopt.synthetic import make_participants
+    from aerohaptix.layoutopt.synthetic import synthesize_dataset
     from aerohaptix.vest.layout import load_layout
 
     body = _body(chest, waist, shoulder, height, mesh, mesh_scale, mesh_up)
     lay = load_layout(layout)
+    _check_on_body(body, {lay.name: lay})
+    people, df, who = _perceivers(data, holdout, synthetic, seed)
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = [out_dir / "layout.png", out_dir / "coverage.png"]
+    written = [out_dir / "layout.png", out_dir / "coverage.png", out_dir / "perceived.png"]
     plot_layout(body, initial_grid(body), lay, written[0])
-    df = read_dataset(data) if data is not None else None
-    people: list[Any] = (data_perceivers(df) if df is not None
-                         else make_participants(synthetic, seed, prefix="H"))
     layouts = {"uniform-46": grid_layout(body), lay.name: lay}
-    plot_coverage(coverage(layouts, body, people), layouts, written[1])
-    if df is not None:
-        written.append(out_dir / "perceived.png")
-        plot_perceived(df, written[2])
+    plot_coverage(coverage(layouts, body, people), layouts, written[1], label=who)
+    if df is None:
+        df = synthesize_dataset(people, body, seed=seed)
+        plot_perceived(df, written[2], label=f"synthetic, seed {seed}")
+    else:
+        plot_perceived(df, written[2], label=str(data))
     typer.echo("wrote " + ", ".join(str(p) for p in written))

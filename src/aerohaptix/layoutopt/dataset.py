@@ -146,6 +146,16 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>") -> pd.DataFrame:
     phi = np.where(phi <= -math.pi + _ANGLE_TOL, math.pi, np.minimum(phi, math.pi))
     out["phi"] = phi
     _fail_at(source, frame, out["time"].to_numpy() < 0, "time", "time must be >= 0 s", frame["time"])
+    key = ["participant", "actuator", "repetition"]
+    dup = out.duplicated(key, keep="first").to_numpy()
+    if dup.any():
+        i = int(np.flatnonzero(dup)[0])
+        p, a, r = (out[k].iloc[i] for k in key)
+        first = int(np.flatnonzero(((out[key] == [p, a, r]).all(axis=1)).to_numpy())[0])
+        raise DatasetError(
+            source, f"participant {p!r}, actuator {int(a)}, repetition {int(r)} already "
+            f"recorded in row {first + 1} (each trial once; a file appended twice?)",
+            row=i + 1, field="repetition", value=int(r))
     return out[list(COLUMNS)]
 
 

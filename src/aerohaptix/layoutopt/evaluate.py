@@ -92,15 +92,17 @@ class DataPerception:
 
 
 def data_perceivers(df: pd.DataFrame, bandwidth: float = 0.03,
-                    participants: Sequence[str] | None = None) -> list[DataPerception]:
+                    participants: Sequence[str] | None = None,
+                    source: str = "<dataframe>") -> list[DataPerception]:
     """One :class:`DataPerception` per participant of a data set (or those named)."""
-    clean = validate(df)
+    clean = validate(df, source=source)
     names = sorted(set(clean["participant"])) if participants is None else list(participants)
     out = []
     for name in names:
         g = clean[clean["participant"] == name]
         if g.empty:
-            raise ValueError(f"participant {name!r} not in the data set")
+            raise ValueError(f"{source}: participant {name!r} not in the data set "
+                             f"(it has {sorted(set(clean['participant']))})")
         out.append(DataPerception(
             name, g[["x", "y", "z"]].to_numpy(float),
             unit_vectors(g["theta"].to_numpy(), g["phi"].to_numpy()), bandwidth))

@@ -259,31 +259,37 @@ def fit_mapping(
     body: dict[str, Any] | None = None,
     progress: Callable[[int, dict[str, float]], None] | None = None,
     progress_every: int = 50,
+    source: str = "<dataframe>",
 ) -> MappingModel:
     """Fit f(theta, phi) -> p on a data set (all participants, or only ``participants``).
 
     One participant's rows give a personalised mapping; all rows the universal one;
     ``exclude`` leaves participants out (to hold them out for :mod:`.evaluate`).
     ``progress(epoch, {"loss", "mse", "tv"})`` is called every ``progress_every`` epochs
-    and at the end. ``body`` (``Body.to_dict()``) is stored in the sidecar.
+    and at the end. ``body`` (``Body.to_dict()``) is stored in the sidecar. ``source``
+    (the file name) is named in errors.
     """
     import torch
 
     cfg = config or MappingConfig()
-    df = validate(data)
+    df = validate(data, source=source)
     if participants is not None:
         wanted = [str(p) for p in participants]
         missing = sorted(set(wanted) - set(df["participant"]))
         if missing:
-            raise MappingError(f"participants {missing} not in the data set")
+            raise MappingError(f"{source}: participants {missing} not in the data set "
+                              f"(it has {sorted(set(df['participant']))})")
         df = df[df["participant"].isin(wanted)].reset_index(drop=True)
     if exclude:
         unknown = sorted(set(map(str, exclude)) - set(df["participant"]))
         if unknown:
-            raise MappingError(f"excluded participants {unknown} not in the data set")
+            raise MappingError(f"{source}: excluded participants {unknown} not in the data set "
+                              f"(it has {sorted(set(df['participant']))})")
         df = df[~df["participant"].isin([str(e) for e in exclude])].reset_index(drop=True)
+    if not isinstance(progress_every, int) or progress_every < 1:
+        raise MappingError(f"progress_every must be an integer >= 1, got {progress_every!r}")
     if len(df) < 2:
-        raise MappingError(f"need at least 2 trials to fit, got {len(df)}")
+        raise MappingError(f"{source}: need at least 2 trials to fit, got {len(df)}")
     data_info = {
         "sha256": dataset_hash(df[list(COLUMNS)]),
         "rows": len(df),
@@ -329,11 +335,15 @@ def fit_mapping(
             loss.backward()
             opt.step()
             sched.step()
-            if epoch % 10 == 0 or epoch == cfg.epochs or epoch == 1:
+            keep = epoch % 10 == 0 or epoch == cfg.epochs or epoch == 1
+            report = progress is not None and (epoch % progress_every == 0
+                                               or epoch == cfg.epochs)
+            if keep or report:
                 rec = {"epoch": float(epoch), "loss": float(loss.detach()),
                        "mse": float(mse.detach()), "tv": float(tv.detach())}
-                history.append(rec)
-                if progress is not None and (epoch % progress_every == 0 or epoch == cfg.epochs):
+                if keep:
+                    history.append(rec)
+                if report:
                     progress(epoch, rec)
         net.eval()
     finally:

@@ -91,6 +91,10 @@ def plot_layout(
         ax.set_ylim(ref[1] - r, ref[1] + r)
         ax.set_zlim(ref[2] - r, ref[2] + r)
         ax.set_box_aspect((1, 1, 1))
+        ticks = np.round(np.linspace(-0.4, 0.4, 5), 2)
+        ax.set_xticks(ref[0] + ticks)
+        ax.set_yticks(ref[1] + ticks)
+        ax.set_zticks(ref[2] + ticks)
         ax.view_init(elev=15, azim=azim)
         ax.set_xlabel("x forward (m)")
         ax.set_ylabel("y left (m)")
@@ -109,8 +113,11 @@ def _azel(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_coverage(result: Any, layouts: dict[str, Any] | None = None,
-                  path: str | os.PathLike[str] | None = None) -> Any:
-    """Mean angular error (deg) per sampled direction, one azimuth-elevation map per layout."""
+                  path: str | os.PathLike[str] | None = None, *, label: str | None = None) -> Any:
+    """Mean angular error (deg) per sampled direction, one azimuth-elevation map per layout.
+
+    ``label`` says who the participants are (default: "N held-out participant(s)").
+    """
     plt = _plt()
     names = list(result.errors)
     fig, axes = plt.subplots(1, len(names), figsize=(6.2 * len(names), 3.8), squeeze=False)
@@ -128,16 +135,23 @@ def plot_coverage(result: Any, layouts: dict[str, Any] | None = None,
         ax.set_xticks(range(-180, 181, 45))
         ax.set_xlabel("azimuth phi (deg, + = left)")
         ax.set_ylabel("elevation (deg)")
-        ax.set_title(f"{name}: mean {err.mean():.1f} deg, median {np.median(err):.1f} deg")
+        n_units = f", {len(layouts[name].directions)} units" if layouts and name in layouts else ""
+        ax.set_title(f"{name}{n_units}\nmean {err.mean():.1f} deg, median {np.median(err):.1f} deg",
+                     fontsize=10)
         ax.set_facecolor("0.9")
     fig.colorbar(sc, ax=axes[0].tolist(), label="angular error (deg)")
-    fig.suptitle(f"Coverage on {len(result.participants)} held-out participant(s); "
-                 "+ = actuator directions", y=1.04)
+    who = label or f"{len(result.participants)} held-out participant(s)"
+    fig.suptitle(f"Coverage: error between a direction and what is felt from the unit that "
+                 f"renders it\non {who}; + = actuator directions", y=1.07, fontsize=10)
     return _save(fig, path)
 
 
-def plot_perceived(df: pd.DataFrame, path: str | os.PathLike[str] | None = None) -> Any:
-    """Every trial's perceived direction (dots) and each actuator's mean (labelled)."""
+def plot_perceived(df: pd.DataFrame, path: str | os.PathLike[str] | None = None, *,
+                   label: str | None = None) -> Any:
+    """Every trial's perceived direction (dots) and each actuator's mean (labelled).
+
+    ``label`` (e.g. the file name) goes into the title.
+    """
     from aerohaptix.layoutopt.dataset import summarize, validate
 
     plt = _plt()
@@ -161,8 +175,9 @@ def plot_perceived(df: pd.DataFrame, path: str | os.PathLike[str] | None = None)
     ax.set_xlabel("perceived azimuth phi (deg, + = left)")
     ax.set_ylabel("perceived elevation (deg)")
     sd_t, sd_p = float(s["theta_sd"].mean()), float(s["phi_sd"].mean())
-    ax.set_title(f"Perceived directions per actuator ({len(clean)} trials, "
-                 f"{clean['participant'].nunique()} participants); mean SD theta "
-                 f"{sd_t:.2f} rad, phi {sd_p:.2f} rad")
+    src = f"{label}: " if label else ""
+    ax.set_title(f"Perceived directions per actuator ({src}{len(clean)} trials, "
+                 f"{clean['participant'].nunique()} participants)\nlarge dots: each actuator's "
+                 f"mean; mean SD theta {sd_t:.2f} rad, phi {sd_p:.2f} rad", fontsize=10)
     ax.grid(alpha=0.3)
     return _save(fig, path)
