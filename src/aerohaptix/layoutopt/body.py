@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix._optional import require
+
 __all__ = [
     "Body",
     "BodyError",
@@ -531,7 +533,8 @@ def load_body_mesh(
         raise BodyError(f"{p}: up must be 'z' or 'y', got {up!r}")
     if not (isinstance(scale, int | float) and scale > 0 and math.isfinite(scale)):
         raise BodyError(f"{p}: scale must be a positive number, got {scale!r}")
-    import trimesh
+    trimesh = require("trimesh", extra="layout", purpose="loading a body mesh")
+    require("rtree", extra="layout", purpose="projecting onto a body mesh")
 
     try:
         m = trimesh.load(p, force="mesh", process=True)

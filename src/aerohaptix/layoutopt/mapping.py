@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._optional import require
 from aerohaptix.layoutopt.dataset import COLUMNS, validate
 
 __all__ = [
@@ -220,6 +221,7 @@ def total_variation(model: MappingModel, theta: Any, phi: Any) -> float:
 
 def load_model(path: str | os.PathLike[str]) -> MappingModel:
     """Load a model written by :meth:`MappingModel.save` (the .pt or the .json path)."""
+    require("torch", extra="layout", purpose="loading a mapping model")
     import torch
 
     p = Path(path)
@@ -269,6 +271,7 @@ def fit_mapping(
     and at the end. ``body`` (``Body.to_dict()``) is stored in the sidecar. ``source``
     (the file name) is named in errors.
     """
+    require("torch", extra="layout", purpose="fitting the mapping")
     import torch
 
     cfg = config or MappingConfig()
