@@ -5,9 +5,10 @@ obstacles; forward, right and upward; several seeds) at 50 Hz with the simulated
 exact collisions, the global CBF, MultiCBF and the virtual vest with wire timing,
 and reports frames per second per condition (total frames / total wall time),
 the time a 60 s trial (3,000 frames) takes at that rate, and each stage's cost
-per frame.  The ratio is against the 20,000 frames/s target; "simulator only"
-is the sum of the simulator's own stages (camera, operator, world, log) from the
-same runs, i.e. the rate without the CBF and vest stages.
+per frame.  The ratio is against the 20,000 frames/s target (a 60 s trial in
+0.15 s).  Frames per second count whole trials: set-up, the frame loop, and the
+log and metrics afterwards.  The last column is the sum of the simulator's own
+stages (camera, operator, world, log) from the same runs.
 
     python benchmarks/bench_sim.py [--repeats 3]
 """
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 
 from aerohaptix.sim.pilot import sample_operator
 from aerohaptix.sim.scene import generate_scene
@@ -44,32 +44,37 @@ def main() -> None:
     for condition in ("NA", "FSC", "VSC"):
         frames = 0
         wall = 0.0
-        stages = dict.fromkeys(STAGES, 0.0)
-        fps_runs = []
+        stages = dict.fromkeys((*STAGES, "setup", "finish"), 0.0)
         for rep in range(args.repeats):
             for direction in ("forward", "right", "upward"):
                 r = _trial(direction, condition, rep)
                 frames += r.frames
-                wall += r.wall_seconds
-                fps_runs.append(r.frames_per_second)
+                wall += r.wall_seconds  # the whole run_trial: set-up, frame loop, log and metrics
                 for k, v in r.stage_seconds.items():
                     stages[k] += v
-        rows.append((condition, frames, wall, stages, statistics.median(fps_runs)))
-    print("| condition | frames/s (all stages) | x target 20,000 | 60 s trial (s) | "
-          + " | ".join(f"{s} us/frame" for s in STAGES) + " | simulator only (camera+operator+world+log) frames/s |")
-    print("|---|---|---|---|" + "---|" * len(STAGES) + "---|")
-    for condition, frames, wall, stages, _fps_med in rows:
+        rows.append((condition, frames, wall, stages))
+    own = ("camera", "operator", "world", "log")
+    print("| condition | frames/s (whole trial) | x target 20,000 | 60 s trial (s) | "
+          + " | ".join(f"{s} us/frame" for s in STAGES)
+          + " | loop overhead us/frame | setup+finish us/frame | simulator's own stages us/frame (frames/s) |")
+    print("|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|")
+    for condition, frames, wall, stages in rows:
         fps = frames / wall
         per = {k: v / frames * 1e6 for k, v in stages.items()}
-        sim_only = sum(per[k] for k in ("camera", "operator", "world", "log"))
+        overhead = wall / frames * 1e6 - sum(per.values())
+        sim_own = sum(per[k] for k in own)
         print(f"| {condition} | {fps:,.0f} | {fps / TARGET_FPS:.2f} | {3000 / fps:.3f} | "
               + " | ".join(f"{per[s]:.1f}" for s in STAGES)
-              + f" | {1e6 / sim_only:,.0f} |")
+              + f" | {overhead:.1f} | {per['setup'] + per['finish']:.1f} | {sim_own:.1f} ({1e6 / sim_own:,.0f}) |")
     print()
-    print("Stage costs are measured inside the frame loop with perf_counter_ns; 'cbf' is the global QP "
-          "(NA, FSC) or MultiCBF with its global QP (VSC); 'vest' is Vest.set on the virtual vest plus "
-          "scheduling what the wire delivers, and the force mapping for FSC. frames/s includes the loop's "
-          "own overhead between stages.")
+    print("frames/s = all frames / the summed wall time of whole run_trial calls (set-up, frame loop, "
+          "log DataFrame and metrics). Stage costs are measured inside the frame loop with "
+          "perf_counter_ns: 'cbf' is u_ref, the State and the global QP (NA, FSC) or MultiCBF with its "
+          "global QP (VSC); 'vest' is Vest.set on the virtual vest plus scheduling what the wire "
+          "delivers (VSC), or the force mapping (FSC). 'loop overhead' is the loop's own time between "
+          "the timed stages; 'setup+finish' is the once-per-trial cost (barriers, renderers, collider, "
+          "camera, virtual vest; log assembly and metrics) spread over the trial's frames. The "
+          "simulator's own stages are camera, operator, world and log.")
 
 
 if __name__ == "__main__":

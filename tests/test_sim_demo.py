@@ -15,6 +15,11 @@ def test_demo_writes_every_promised_file(tmp_path):
     html = (out / "index.html").read_text()
     table = pd.read_csv(out / "metrics.csv", keep_default_na=False)  # "NA" is a condition
     assert len(table) == 9
+    # read plainly, pandas makes the condition NA a NaN; the flight key survives
+    plain = pd.read_csv(out / "metrics.csv")
+    assert plain["flight"].notna().all() and plain["flight"].is_unique
+    assert set(plain["flight"].str.split("_").str[1]) == {"NA", "FSC", "VSC"}
+    assert list(plain["flight"]) == [f"{d}_{c}" for d, c in zip(table.direction, table.condition, strict=True)]
     assert set(table.condition) == {"NA", "FSC", "VSC"}
     assert set(table.direction) == {"forward", "right", "upward"}
     data = json.loads((out / "metrics.json").read_text())
@@ -59,3 +64,30 @@ def test_sim_run_and_scene_commands(tmp_path):
     assert r.invoke(app, ["scene", "convert", str(f), str(tmp_path / "s.json")]).exit_code == 0
     res = r.invoke(app, ["scene", "check", str(tmp_path / "s.json")])
     assert res.exit_code == 0 and "valid right scene" in res.output
+
+
+def test_figures_mark_vibrations_and_show_all_32_actuators(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import matplotlib.figure
+
+    from aerohaptix.sim.pilot import sample_operator
+    from aerohaptix.sim.report import plot_levels, plot_path
+    from aerohaptix.sim.scene import GeneratorConfig, Tunnel, generate_scene
+    from aerohaptix.sim.trial import run_trial
+
+    scene = generate_scene("forward", 0, config=GeneratorConfig(n_obstacles=5, along_range=(4.0, 12.0)),
+                           tunnel=replace(Tunnel(direction="forward"), length=15.0))
+    r = run_trial(scene, "VSC", sample_operator(0), seed=0, max_time=30)
+    figs = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, *a, **k: figs.append(self))
+    plot_path(r, tmp_path / "p.png")
+    labels = [t.get_text() for leg in figs[0].legends for t in leg.get_texts()]
+    assert "flight path" in labels and "vibration onset" in labels
+    assert [a.get_title(loc="left") for a in figs[0].axes[:2]] == ["top view", "side view"]
+    plot_levels(r, tmp_path / "l.png")
+    heat = figs[1].axes[0]
+    img = heat.get_images()[0].get_array()
+    assert img.shape == (32, r.frames)  # every actuator, every frame
+    assert img.max() > 0  # the vest did vibrate in this flight
+    assert len(heat.get_yticklabels()) == 32 and heat.get_xlim()[1] > 0

@@ -128,3 +128,26 @@ def test_operator_is_deterministic_by_seed():
         op.reset(scene)
         outs.append([op.act(_obs(i * 0.02, np.zeros(3), [i > 3])).v_cmd.tolist() for i in range(30)])
     assert outs[0] == outs[1]
+
+
+def test_a_remembered_obstacle_stays_known_when_it_flickers_back_into_view():
+    # leaving the view for a moment (a frustum edge, a turn) must not restart the visual
+    # reaction time, nor draw a new misjudged position: it is forgotten only after `memory`
+    p = OperatorParams(motor_noise=0.0, visual_rt=0.25, memory=2.0, depth_weber=0.2)
+    scene = Scene(Tunnel(), (Obstacle(0, "sphere", (3.0, 0.3, 0.0), (0.5,) * 3),))
+    op = SimulatedOperator(p, seed=0)
+    op.reset(scene)
+    q = np.zeros(3)
+    for i in range(20):
+        op.act(_obs(i * 0.02, q, [True]))
+    est = op._est[0]
+    assert op.known(0.38) == [0]
+    op.act(_obs(0.40, q, [False]))
+    op.act(_obs(0.42, q, [True]))  # back in view 20 ms later
+    assert op.known(0.42) == [0]
+    assert op._est[0] == est
+    # after the memory time it is a new sighting: known again only visual_rt later
+    op.act(_obs(0.44, q, [False]))
+    op.act(_obs(3.0, q, [True]))
+    assert op.known(3.0) == []
+    assert op.known(3.26) == [0]

@@ -9,7 +9,8 @@ import pytest
 from aerohaptix.sim.metrics import compute_metrics
 from aerohaptix.sim.pilot import sample_operator
 from aerohaptix.sim.scene import GeneratorConfig, SceneError, Tunnel, generate_scene
-from aerohaptix.sim.trial import CONDITIONS, STAGES, run_trial
+from aerohaptix.sim.trial import CONDITIONS, STAGES, _velocity_command, run_trial
+from aerohaptix.sim.world import VehicleParams
 
 
 def _short(direction, seed, n=6, length=20.0):
@@ -147,3 +148,98 @@ def test_yaw_rate_control_only_in_the_upward_tunnel(direction, turns):
     # inside the dead band the yaw stick does nothing
     r = run_trial(_short(direction, 0), "NA", _Turner(0.25), seed=0, max_time=1.0)
     assert (r.log["yaw"] == 0).all()
+
+
+class _Scripted:
+    """A stand-in operator that ignores every feedback: a fixed body-frame schedule.
+
+    With it, a trial's path can only depend on the CBF if the CBF moves the drone.
+    """
+
+    def __init__(self, schedule, yaw_input=0.0):
+        from aerohaptix.sim.pilot import OperatorParams
+
+        self.params = OperatorParams()
+        self.n_known = 0
+        self.schedule = schedule
+        self.yaw_input = yaw_input
+
+    def reset(self, scene, seed=None):
+        pass
+
+    def act(self, obs):
+        from aerohaptix.sim.pilot import OperatorCommand
+
+        return OperatorCommand(v_cmd=np.asarray(self.schedule(obs.t), float), yaw_input=self.yaw_input)
+
+
+def _weave(t):
+    # forward at 3 m/s, weaving left/right and up/down so walls and obstacles come close
+    return (3.0, 2.0 * np.sin(0.8 * t), 1.5 * np.sin(0.5 * t))
+
+
+@pytest.mark.parametrize("direction", ["forward", "upward"])
+def test_assistance_is_off_in_na_fsc_vsc_and_on_in_fsa_vsa(direction):
+    scene = _short(direction, 3, n=8)
+    yaw_in = 0.5 if direction == "upward" else 0.0  # the upward tunnel turns: the body frame rotates
+    runs = {c: run_trial(scene, c, _Scripted(_weave, yaw_in), seed=0, max_time=8) for c in CONDITIONS}
+    state = ["qx", "qy", "qz", "vx", "vy", "vz", "yaw", "collided"]
+    na = runs["NA"].log
+    assert (na["input_disagreement"] > 0.1).sum() > 20  # the CBF did object, often
+    for c in ("FSC", "VSC"):
+        # the CBF never moved the drone: the same path as NA, frame for frame
+        pd.testing.assert_frame_equal(runs[c].log[state], na[state])
+        # and the disagreement is the global CBF's in every condition (VSC: MultiCBF's global QP)
+        for col in ("u_safe_x", "u_safe_y", "u_safe_z", "input_disagreement"):
+            np.testing.assert_allclose(runs[c].log[col], na[col], atol=1e-9)
+    for c in ("FSA", "VSA"):
+        d = np.abs(runs[c].log[["qx", "qy", "qz"]].to_numpy()[:100] - na[["qx", "qy", "qz"]].to_numpy()[:100])
+        assert d.max() > 0.05  # assistance applied u_safe
+
+
+def test_u_ref_is_the_rotated_command_minus_the_velocity():
+    scene = _short("upward", 1)
+    r = run_trial(scene, "NA", _Scripted(_weave, 0.7), seed=0, max_time=6)
+    log = r.log
+    yaw = log["yaw"].to_numpy()
+    assert np.ptp(yaw) > 1.0  # the heading really turned
+    c, s = np.cos(yaw), np.sin(yaw)
+    vx, vy, vz = (log[f"vcmd_{a}"].to_numpy() for a in "xyz")
+    want = np.column_stack([c * vx - s * vy, s * vx + c * vy, vz]) - log[["vx", "vy", "vz"]].to_numpy()
+    np.testing.assert_allclose(log[["u_ref_x", "u_ref_y", "u_ref_z"]].to_numpy(), want, atol=1e-12)
+    # the vehicle then tracks v + u_ref = R(yaw) v_cmd: first order with tau, from rest
+    vp = VehicleParams()
+    first = run_trial(_short("forward", 1), "NA", _Scripted(lambda t: (2.0, 0.0, 0.0)), seed=0, max_time=0.5)
+    t = first.log["t"].to_numpy()
+    np.testing.assert_allclose(first.log["vx"].to_numpy(), 2.0 * (1 - np.exp(-t / vp.tau)), atol=1e-9)
+
+
+def test_fsc_force_is_the_papers_falcon_mapping_of_d():
+    r = run_trial(_short("forward", 3, n=8), "FSC", _Scripted(_weave), seed=0, max_time=8)
+    log = r.log
+    f = log[["force_x", "force_y", "force_z"]].to_numpy()
+    d = log[["input_diff_x", "input_diff_y", "input_diff_z"]].to_numpy()  # R^-1 (u_safe - u_ref), FLU
+    # force = 2.0 * (right, up, -forward) components of d, unclipped
+    np.testing.assert_allclose(f, 2.0 * np.column_stack([-d[:, 1], d[:, 2], -d[:, 0]]), atol=1e-9)
+    assert np.abs(f).max() > 1.0
+
+
+def test_idle_is_decided_on_the_operators_command():
+    vp = VehicleParams()
+    u = np.array([0.5, 0.0, 0.0])
+    # a command under 0.01 m/s with the yaw stick in its dead band: the vehicle is told to stop,
+    # even when v + u (assistance) is far from zero
+    assert _velocity_command([1.0, 0.0, 0.0], u, 0.005, 0.0, 0.0, 0.2, vp) == (0.0, 0.0, 0.0)
+    assert _velocity_command([1.0, 0.0, 0.0], u, 0.02, 0.0, 0.0, 0.0, vp) == (1.5, 0.0, 0.0)
+    assert _velocity_command([1.0, 0.0, 0.0], u, 0.0, 0.0, 0.0, 0.5, vp) == (1.5, 0.0, 0.0)  # yawing
+
+
+def test_a_reused_operator_object_repeats_the_flight_for_the_same_seed():
+    from aerohaptix.sim.pilot import SimulatedOperator
+
+    scene = _short("forward", 2)
+    op = SimulatedOperator(sample_operator(4), seed=123)
+    a = run_trial(scene, "NA", op, seed=9, max_time=10)
+    b = run_trial(scene, "NA", op, seed=9, max_time=10)  # the same object, its generator already used
+    cols = ["qx", "qy", "qz", "vcmd_x", "vcmd_y", "vcmd_z"]
+    pd.testing.assert_frame_equal(a.log[cols], b.log[cols])

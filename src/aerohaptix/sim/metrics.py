@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["METRIC_NAMES", "compute_metrics", "count_collision_events", "crop_indices"]
+__all__ = ["METRIC_NAMES", "compute_metrics", "count_collision_events", "crop_indices", "metrics_from_arrays"]
 
 METRIC_NAMES: tuple[str, ...] = (
     "distance_m",
@@ -74,18 +74,56 @@ def compute_metrics(log: pd.DataFrame, goal: float = 50.0, gap: float = 1.0) -> 
     missing = [c for c in need if c not in log.columns]
     if missing:
         raise ValueError(f"compute_metrics: log lacks columns {missing}")
-    cmd = np.linalg.norm(log[["vcmd_x", "vcmd_y", "vcmd_z"]].to_numpy(), axis=1)
-    if "yaw_input" in log.columns:
-        cmd = cmd + np.abs(log["yaw_input"].to_numpy()) * (np.abs(log["yaw_input"].to_numpy()) > 0.3)
-    first, last, done = crop_indices(log["along"].to_numpy(), cmd, goal)
+
+    def col3(prefix: str) -> np.ndarray:
+        return np.column_stack([log[f"{prefix}{a}"].to_numpy(dtype=float) for a in ("x", "y", "z")])
+
+    return metrics_from_arrays(
+        log["t"].to_numpy(dtype=float),
+        np.column_stack([log[c].to_numpy(dtype=float) for c in ("qx", "qy", "qz")]),
+        log["along"].to_numpy(dtype=float),
+        col3("vcmd_"),
+        log["yaw_input"].to_numpy(dtype=float) if "yaw_input" in log.columns else None,
+        log["collided"].to_numpy(dtype=bool),
+        log["collision_object"].to_numpy(),
+        col3("u_ref_"),
+        col3("u_safe_"),
+        goal=goal,
+        gap=gap,
+    )
+
+
+def metrics_from_arrays(
+    t: np.ndarray,
+    q: np.ndarray,
+    along: np.ndarray,
+    v_cmd: np.ndarray,
+    yaw_input: np.ndarray | None,
+    collided: np.ndarray,
+    collision_object: np.ndarray,
+    u_ref: np.ndarray,
+    u_safe: np.ndarray,
+    *,
+    goal: float = 50.0,
+    gap: float = 1.0,
+) -> dict[str, float | int | bool]:
+    """The metrics of :func:`compute_metrics` from per-frame arrays (``q``, ``v_cmd``, ``u_*``: (n, 3)).
+
+    A command counts as non-zero when ``|v_cmd| > 0`` or the yaw stick is past the
+    authors' 0.3 dead band.
+    """
+    cmd = np.linalg.norm(v_cmd, axis=1)
+    if yaw_input is not None:
+        cmd = cmd + np.abs(yaw_input) * (np.abs(yaw_input) > 0.3)
+    first, last, done = crop_indices(along, cmd, goal)
     sl = slice(first, last + 1)
-    q = log[["qx", "qy", "qz"]].to_numpy()[sl]
-    t = log["t"].to_numpy()[sl]
+    q = q[sl]
+    t = t[sl]
     dist = float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum()) if len(q) > 1 else 0.0
     dur = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    col = log["collided"].to_numpy()[sl]
-    obj = log["collision_object"].to_numpy()[sl]
-    du = log[["u_safe_x", "u_safe_y", "u_safe_z"]].to_numpy()[sl] - log[["u_ref_x", "u_ref_y", "u_ref_z"]].to_numpy()[sl]
+    col = collided[sl]
+    obj = collision_object[sl]
+    du = u_safe[sl] - u_ref[sl]
     dis = float(np.linalg.norm(du, axis=1).mean()) if len(du) else 0.0
     return {
         "distance_m": dist,

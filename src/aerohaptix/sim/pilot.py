@@ -20,8 +20,9 @@ The model (documented with its sources in docs/sim.md) has four parts:
    level 15).
 4. **Force (FSC).**  The Falcon's force displaces the hand-held stick through the
    hand-arm compliance ``1 / hand_stiffness``; after ``force_rt`` the person
-   resists a fraction ``resist`` of it.  The position maps to a velocity as the
-   authors' Falcon client did (100 m/s per metre, so 5 cm gives 5 m/s).
+   resists a fraction ``resist`` of it.  The position maps to a velocity with
+   100 m/s per metre, so the Falcon's 5 cm half travel gives the gamepad's 5 m/s
+   (an assumption: the authors' Falcon mapping is not documented).
 
 Two plain behaviours keep the person from freezing: bumping into an obstacle
 makes it known (felt, not seen), and when the drone has made less than 0.3 m of
@@ -54,7 +55,7 @@ __all__ = [
 ]
 
 STICK_SPEED = 5.0  # m/s at full deflection (the authors' gamepad mapping)
-FALCON_GAIN = 100.0  # m/s per metre of Falcon travel (the authors' client)
+FALCON_GAIN = 100.0  # m/s per metre of Falcon travel (assumption: half travel -> 5 m/s)
 FALCON_TRAVEL = 0.05  # m, the Falcon's usable half travel
 
 
@@ -213,7 +214,7 @@ class SimulatedOperator:
         self._force_q: deque = deque(maxlen=self._force_delay + 1)
         na = 0 if self.directions is None else len(self.directions)
         self._perceived = np.zeros((na, 3))
-        self._prev_on = np.zeros(na, dtype=bool)
+        self._prev_set: set[int] = set()  # actuators felt on at the last change
         self._lev_key = self._felt_key = None
         self._lev_arr = None
         self._felt_on = False
@@ -222,6 +223,8 @@ class SimulatedOperator:
             d = self.directions
             self._theta = np.arccos(np.clip(d[:, 2], -1, 1))
             self._phi = np.arctan2(d[:, 1], d[:, 0])
+            self._theta_l = self._theta.tolist()
+            self._phi_l = self._phi.tolist()
         self._noise = [0.0, 0.0, 0.0]
         self._noise_block = self.rng.standard_normal((512, 3)).tolist()
         self._noise_i = 0
@@ -262,8 +265,11 @@ class SimulatedOperator:
                 self._est_along[contact] = self._obs[contact][1][self._axis] * self._sign
             self._last_seen[contact] = t
             self._seen.add(contact)
+        mem = self.params.memory
         for i in now:
-            if i not in self._visible_now:
+            # a new sighting, unless the obstacle is still remembered (it left the view
+            # only briefly): then the person keeps it in mind, with the position judged before
+            if i not in self._visible_now and t - self._last_seen[i] > mem:
                 self._sight(i, t, q)
             self._last_seen[i] = t
         self._seen |= now
@@ -284,31 +290,43 @@ class SimulatedOperator:
         if key != self._lev_key:  # copy only when the vest changed
             self._lev_key = key
             self._lev_arr = levels.copy()
-        self._levels_q.append((key, self._lev_arr))
-        if len(self._levels_q) <= self._tactile_delay:
+        lq = self._levels_q
+        lq.append((key, self._lev_arr))
+        if len(lq) <= self._tactile_delay:
             return None
-        fkey, felt = self._levels_q[0]
+        fkey, felt = lq[0]
         if fkey == self._felt_key:
             return felt if self._felt_on else None
         self._felt_key = fkey
-        on = felt > 0
-        self._felt_on = bool(on.any())
-        onset = on & ~self._prev_on
-        if onset.any():
-            p = self.params
-            idx = np.flatnonzero(onset)
-            th = self._theta[idx] + self.rng.normal(0.0, p.theta_sd, len(idx))
-            ph = self._phi[idx] + self.rng.normal(0.0, p.phi_sd, len(idx))
-            st = np.sin(th)
-            self._perceived[idx] = np.column_stack([st * np.cos(ph), st * np.sin(ph), np.cos(th)])
-        self._prev_on = on
+        idx_on = np.flatnonzero(felt)
+        on_list = idx_on.tolist()
+        prev = self._prev_set
+        onset = [k for k in on_list if k not in prev]
+        self._felt_on = bool(on_list)
+        p = self.params
+        if onset:
+            # perceived direction of each new vibration: the actuator's (theta, phi) plus the
+            # paper's perceptual noise; one draw of 2 m standard normals is the same stream as
+            # normal(0, theta_sd, m) followed by normal(0, phi_sd, m)
+            m = len(onset)
+            z = self.rng.standard_normal(2 * m).tolist()
+            th_l, ph_l, per = self._theta_l, self._phi_l, self._perceived
+            for j, k in enumerate(onset):
+                th = th_l[k] + (0.0 + p.theta_sd * z[j])
+                ph = ph_l[k] + (0.0 + p.phi_sd * z[m + j])
+                st = math.sin(th)
+                per[k] = (st * math.cos(ph), st * math.sin(ph), math.cos(th))
+        self._prev_set = set(on_list)
         # the body-frame push away from what is felt: constant until the felt state changes
-        idx_on = np.flatnonzero(on)
-        self._push = (
-            (-((self.params.tactile_gain / 15.0) * felt[idx_on]) @ self._perceived[idx_on]).tolist()
-            if len(idx_on)
-            else [0.0, 0.0, 0.0]
-        )
+        if not on_list:
+            self._push = [0.0, 0.0, 0.0]
+        elif len(on_list) == 1:
+            k = on_list[0]
+            w = -((p.tactile_gain / 15.0) * int(felt[k]))
+            pk = self._perceived[k].tolist()
+            self._push = [w * pk[0], w * pk[1], w * pk[2]]
+        else:
+            self._push = (-((p.tactile_gain / 15.0) * felt[idx_on]) @ self._perceived[idx_on]).tolist()
         return felt if self._felt_on else None
 
     # ------------------------------------------------------------------ policy
@@ -319,25 +337,45 @@ class SimulatedOperator:
         p = self.params
         t = obs.t
         q = obs.q
-        qx, qy, qz = float(q[0]), float(q[1]), float(q[2])
+        qx, qy, qz = q.tolist() if isinstance(q, np.ndarray) else (float(q[0]), float(q[1]), float(q[2]))
         qq = (qx, qy, qz)
         a, sgn = self._axis, self._sign
         self._update_vision(t, qq, obs.visible, obs.contact)
         # 1. route: cruise along the tunnel, pull to the centre line
         lat = [0.0, 0.0, 0.0]
         mid = self._mid
+        cg = p.centering_gain
         for k in self._cross:
-            lat[k] = -p.centering_gain * (qq[k] - mid[k])
-        speed = p.cruise_speed
+            lat[k] = -cg * (qq[k] - mid[k])
+        cruise = p.cruise_speed
+        speed = cruise
         # 2. vision (and bumps): avoid known obstacles ahead
         s_q = qq[a] * sgn
-        reach = p.lookahead * p.cruise_speed
-        known = self.known(t)
-        self.n_known = len(known)
-        # only known obstacles within the look-ahead window along the tunnel matter
+        reach = p.lookahead * cruise
+        # the obstacles in mind (see known()) and, of those, the ones within the look-ahead
+        # window along the tunnel: one pass
+        rt, mem = p.visual_rt, p.memory
+        fs, ls = self._first_seen, self._last_seen
         ea, ex = self._est_along, self._ext
         lo_s, hi_s = s_q - 0.5, s_q + reach
-        for i in [i for i in known if lo_s - ex[i] <= ea[i] <= hi_s + ex[i]]:
+        n_known = 0
+        near = []
+        gone = None
+        for i in self._seen:
+            if t - ls[i] > mem:
+                # forgotten, and it stays so until seen (or bumped into) again, which re-adds it
+                if gone is None:
+                    gone = [i]
+                else:
+                    gone.append(i)
+            elif fs[i] + rt <= t:
+                n_known += 1
+                if lo_s - ex[i] <= ea[i] <= hi_s + ex[i]:
+                    near.append(i)
+        if gone is not None:
+            self._seen.difference_update(gone)
+        self.n_known = n_known
+        for i in near:
             kind, _, h, ax = self._obs[i]
             c = self._est[i]
             ext = ex[i]
@@ -346,9 +384,10 @@ class SimulatedOperator:
             off[a] = 0.0
             if kind == 2 and ax != a:
                 off[ax] = 0.0  # a cylinder spans its axis: only the other cross axis helps
-            dist = math.sqrt(off[0] * off[0] + off[1] * off[1] + off[2] * off[2])
+            o0, o1, o2 = off
+            dist = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
             if dist > 1e-9:
-                u = (off[0] / dist, off[1] / dist, off[2] / dist)
+                u0, u1, u2 = o0 / dist, o1 / dist, o2 / dist
             else:
                 # dead ahead: go towards the tunnel centre on the first free cross axis
                 uu = [0.0, 0.0, 0.0]
@@ -356,9 +395,9 @@ class SimulatedOperator:
                     if not (kind == 2 and ax == k):
                         uu[k] = 1.0 if c[k] <= mid[k] else -1.0
                         break
-                u = (uu[0], uu[1], uu[2])
+                u0, u1, u2 = uu
             if kind == 0:
-                half = abs(u[0]) * h[0] + abs(u[1]) * h[1] + abs(u[2]) * h[2]
+                half = abs(u0) * h[0] + abs(u1) * h[1] + abs(u2) * h[2]
             elif kind == 2:
                 half = h[(ax + 1) % 3]
             else:
@@ -369,23 +408,24 @@ class SimulatedOperator:
             gap = s_rel - ext if s_rel > ext else 0.0
             w = math.exp(-2.0 * gap / reach) if reach > 0 else 1.0
             g = p.avoid_gain * need * w
-            lat[0] += g * u[0]
-            lat[1] += g * u[1]
-            lat[2] += g * u[2]
+            lat[0] += g * u0
+            lat[1] += g * u1
+            lat[2] += g * u2
             # slow down when the way is blocked and close
-            slow = p.cruise_speed * gap / (0.5 * reach) if reach > 0 else 0.0
-            speed = min(speed, max(0.3 * p.cruise_speed, slow))
+            slow = cruise * gap / (0.5 * reach) if reach > 0 else 0.0
+            speed = min(speed, max(0.3 * cruise, slow))
         # stalled (blocked by something unseen, or held by the CBF): search sideways
-        self._progress.append(s_q)
-        if t >= self._search_until and len(self._progress) == self._progress.maxlen:
-            if s_q - self._progress[0] < self.STALL_DISTANCE:
+        prog = self._progress
+        prog.append(s_q)
+        if t >= self._search_until and len(prog) == prog.maxlen:
+            if s_q - prog[0] < self.STALL_DISTANCE:
                 ang = self.rng.uniform(0.0, 2.0 * math.pi)
                 sd = [0.0, 0.0, 0.0]
                 k0, k1 = self._cross
                 sd[k0], sd[k1] = math.cos(ang), math.sin(ang)
                 self._search_dir = (sd[0], sd[1], sd[2])
                 self._search_until = t + self.SEARCH_TIME
-                self._progress.clear()
+                prog.clear()
         if t < self._search_until:
             # searching: the person drops centring and obstacle steering and slides sideways
             sd = self._search_dir
@@ -393,42 +433,58 @@ class SimulatedOperator:
         des = lat
         des[a] += sgn * speed
         # 3. touch: steer away from felt vibrations
-        felt = self._felt(obs.levels)
         yaw = obs.yaw
         c_y, s_y = math.cos(yaw), math.sin(yaw)
-        if felt is not None:
+        if obs.levels is not None and self._felt(obs.levels) is not None:
             pb = self._push
             des[0] += c_y * pb[0] - s_y * pb[1]
             des[1] += s_y * pb[0] + c_y * pb[1]
             des[2] += pb[2]
         # world -> body
-        vb = [c_y * des[0] + s_y * des[1], -s_y * des[0] + c_y * des[1], des[2]]
+        d0, d1, d2 = des
+        vb0, vb1, vb2 = c_y * d0 + s_y * d1, -s_y * d0 + c_y * d1, d2
         # signal-dependent motor noise, low-passed (about 2 Hz) so the vehicle does not filter it away
         if self._noise_i >= len(self._noise_block):
             self._noise_block = self.rng.standard_normal((512, 3)).tolist()
             self._noise_i = 0
-        nz = self._noise_block[self._noise_i]
+        z0, z1, z2 = self._noise_block[self._noise_i]
         self._noise_i += 1
         ns = self._noise
         mn = p.motor_noise
-        stick = [0.0, 0.0, 0.0]
-        for k in range(3):
-            ns[k] = 0.8 * ns[k] + 0.6 * nz[k]
-            x = vb[k] + mn * ns[k] * (abs(vb[k]) + 0.1)
-            x /= STICK_SPEED
-            stick[k] = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+        n0 = ns[0] = 0.8 * ns[0] + 0.6 * z0
+        n1 = ns[1] = 0.8 * ns[1] + 0.6 * z1
+        n2 = ns[2] = 0.8 * ns[2] + 0.6 * z2
+        x0 = (vb0 + mn * n0 * (abs(vb0) + 0.1)) / STICK_SPEED
+        x1 = (vb1 + mn * n1 * (abs(vb1) + 0.1)) / STICK_SPEED
+        x2 = (vb2 + mn * n2 * (abs(vb2) + 0.1)) / STICK_SPEED
+        x0 = 1.0 if x0 > 1.0 else (-1.0 if x0 < -1.0 else x0)
+        x1 = 1.0 if x1 > 1.0 else (-1.0 if x1 < -1.0 else x1)
+        x2 = 1.0 if x2 > 1.0 else (-1.0 if x2 < -1.0 else x2)
         # 4. force: the Falcon's force moves the hand
         if self.device == "falcon":
-            f_now = (0.0, 0.0, 0.0) if obs.force is None else tuple(np.asarray(obs.force, dtype=float).tolist())
-            self._force_q.append(f_now)
-            f_old = self._force_q[0] if len(self._force_q) > self._force_delay else (0.0, 0.0, 0.0)
+            f = obs.force
+            if f is None:
+                f_now = (0.0, 0.0, 0.0)
+            elif isinstance(f, np.ndarray) and f.dtype == np.float64:
+                f_now = tuple(f.tolist())
+            else:
+                f_now = tuple(np.asarray(f, dtype=float).tolist())
+            fq = self._force_q
+            fq.append(f_now)
+            f_old = fq[0] if len(fq) > self._force_delay else (0.0, 0.0, 0.0)
             r, ks = p.resist, p.hand_stiffness
-            disp = [(f_now[k] - r * f_old[k]) / ks for k in range(3)]  # metres, Falcon (right, up, back)
-            dv = (-disp[2], -disp[0], disp[1])  # -> body FLU (forward, left, up), times the gain below
-            for k in range(3):
-                x = stick[k] + FALCON_GAIN * dv[k] / STICK_SPEED
-                stick[k] = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+            # hand displacement in metres, Falcon axes (right, up, back)
+            p0 = (f_now[0] - r * f_old[0]) / ks
+            p1 = (f_now[1] - r * f_old[1]) / ks
+            p2 = (f_now[2] - r * f_old[2]) / ks
+            # -> body FLU (forward, left, up) = (-back, -right, up), times the Falcon's gain
+            x0 = x0 + FALCON_GAIN * -p2 / STICK_SPEED
+            x1 = x1 + FALCON_GAIN * -p0 / STICK_SPEED
+            x2 = x2 + FALCON_GAIN * p1 / STICK_SPEED
+            x0 = 1.0 if x0 > 1.0 else (-1.0 if x0 < -1.0 else x0)
+            x1 = 1.0 if x1 > 1.0 else (-1.0 if x1 < -1.0 else x1)
+            x2 = 1.0 if x2 > 1.0 else (-1.0 if x2 < -1.0 else x2)
         return OperatorCommand(
-            v_cmd=np.array([stick[0] * STICK_SPEED, stick[1] * STICK_SPEED, stick[2] * STICK_SPEED]),
+            v_cmd=np.array([x0 * STICK_SPEED, x1 * STICK_SPEED, x2 * STICK_SPEED]),
             yaw_input=0.0,
         )

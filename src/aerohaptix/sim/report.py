@@ -95,7 +95,7 @@ def plot_path(result: TrialResult, path: str | Path) -> Path:
                             label="vibration onset")
         if len(col_onset):
             ax.scatter(q[col_onset, i] * sign, q[col_onset, j], color="#d62728", marker="X", s=60, zorder=5,
-                       label="collision")
+                       label="contact (first collided frame)")
         ax.set_xlim(a0, a1)
         ax.set_ylim(lo[j] - 0.3, hi[j] + 0.3)
         ax.set_aspect("equal")
@@ -169,10 +169,16 @@ def plot_levels(result: TrialResult, path: str | Path) -> Path:
 
 
 def metrics_table(results: Sequence[TrialResult]) -> pd.DataFrame:
-    """One row per trial: direction, condition, seed and every metric."""
+    """One row per trial: flight key, direction, condition, seed and every metric.
+
+    ``flight`` (``"<direction>_<condition>"``, the stem of the flight's files) is a
+    key that pandas never reads as missing: ``read_csv`` turns the condition
+    ``NA`` into NaN unless called with ``keep_default_na=False``.
+    """
     rows = []
     for r in results:
-        row = {"direction": r.scene.direction, "condition": r.condition, "scene": r.scene.name,
+        row = {"flight": f"{r.scene.direction}_{r.condition}", "direction": r.scene.direction,
+               "condition": r.condition, "scene": r.scene.name,
                "trial_seed": r.settings.get("seed")}
         row.update(r.metrics)
         rows.append(row)
@@ -188,13 +194,18 @@ def plot_summary(table: pd.DataFrame, path: str | Path) -> Path:
     w = 0.8 / max(len(conds), 1)
     for ax, metric, label in ((axes[0], "collision_events", "collision events"),
                               (axes[1], "input_disagreement", "input disagreement (mean |u_safe - u_ref|)")):
+        ax.margins(y=0.15)
         for k, c in enumerate(conds):
             vals = [float(table[(table.direction == d) & (table.condition == c)][metric].mean()) for d in dirs]
-            ax.bar(np.arange(len(dirs)) + (k - (len(conds) - 1) / 2) * w, vals, w, label=c,
-                   color=_COND_COLOURS.get(c, None))
+            bars = ax.bar(np.arange(len(dirs)) + (k - (len(conds) - 1) / 2) * w, vals, w, label=c,
+                          color=_COND_COLOURS.get(c, None))
+            # the value on every bar, so a zero is visibly a zero and not a missing flight
+            ax.bar_label(bars, fmt="%.0f" if metric == "collision_events" else "%.2f", fontsize=7)
         ax.set_xticks(range(len(dirs)))
         ax.set_xticklabels(dirs)
-        ax.set_title(label, fontsize=9)
+        n_per = int(table.groupby(["direction", "condition"]).size().max()) if len(table) else 0
+        ax.set_title(label + (" (one flight per bar)" if n_per == 1 else f" (mean of up to {n_per} flights)"),
+                     fontsize=9)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     path = Path(path)
@@ -267,13 +278,14 @@ def write_report(
             f'<img src="flights/{p_path.name}" alt="flight path {stem}">'
             f'<img src="flights/{p_lev.name}" alt="actuator levels {stem}"></section>'
         )
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in table.columns)
+    shown = table.drop(columns=["flight"])  # the page links each row to its flight instead
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in shown.columns)
     body = "".join(
         "<tr>" + "".join(
             f'<td><a href="#{row.direction}_{row.condition}">{_fmt(v)}</a></td>' if c == "condition" else f"<td>{_fmt(v)}</td>"
             for c, v in row._asdict().items()
         ) + "</tr>"
-        for row in table.itertuples(index=False)
+        for row in shown.itertuples(index=False)
     )
     notes_html = "".join(f"<li>{html.escape(n)}</li>" for n in notes)
     page = f"""<!DOCTYPE html>
@@ -281,7 +293,7 @@ def write_report(
 <style>
 body {{ font-family: system-ui, sans-serif; margin: 2em; max-width: 1150px; color: #222; }}
 table {{ border-collapse: collapse; font-size: 0.85em; }}
-th, td {{ border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; }}
+th, td {{ border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; white-space: nowrap; }}
 th {{ background: #f0f0f0; }}
 img {{ max-width: 100%; display: block; margin: 0.5em 0; border: 1px solid #eee; }}
 section {{ margin-top: 2em; }}
@@ -289,7 +301,7 @@ section {{ margin-top: 2em; }}
 <h1>{html.escape(title)}</h1>
 <ul>{notes_html}</ul>
 <p><a href="metrics.csv">metrics.csv</a> &middot; <a href="metrics.json">metrics.json</a></p>
-<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
+<div style="overflow-x: auto"><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>
 <img src="summary.png" alt="summary">
 {''.join(sections)}
 </body></html>

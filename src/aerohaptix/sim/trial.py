@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from aerohaptix.sim.metrics import compute_metrics
+from aerohaptix.sim.metrics import metrics_from_arrays
 from aerohaptix.sim.pilot import Observation, OperatorParams, SimulatedOperator, sample_operator
 from aerohaptix.sim.scene import Scene, SceneError
 from aerohaptix.sim.world import Camera, CameraParams, Collider, Vehicle, VehicleParams
@@ -66,7 +66,15 @@ def condition_info(condition: str) -> tuple[str | None, str, bool]:
 
 @dataclass
 class TrialResult:
-    """A finished trial: its per-frame log, metrics and the cost of each stage."""
+    """A finished trial: its per-frame log, metrics and the cost of each stage.
+
+    ``wall_seconds``: the whole :func:`run_trial` call after its imports (set-up,
+    frame loop, log assembly and metrics).  ``stage_seconds``: the summed cost of
+    each per-frame stage of :data:`STAGES`, plus ``"setup"`` (barriers, renderers,
+    collider, camera, virtual vest, operator) and ``"finish"`` (vest closed, log
+    DataFrame and metrics), once per trial.  The rest of ``wall_seconds`` is the
+    frame loop's own overhead between the timed stages.
+    """
 
     scene: Scene
     condition: str
@@ -84,6 +92,7 @@ class TrialResult:
 
     @property
     def frames_per_second(self) -> float:
+        """Frames per second of the whole trial (set-up, frame loop and log assembly)."""
         return self.frames / self.wall_seconds if self.wall_seconds > 0 else math.inf
 
     def save_log(self, path: str | Path, csv: bool = False) -> Path:
@@ -98,6 +107,33 @@ class TrialResult:
 
 def _status_code(status: Any) -> str:
     return str(getattr(status, "value", status))
+
+
+def _categorical(codes: np.ndarray, labels: list[str]) -> pd.Categorical:
+    """``pd.Categorical([labels[c] for c in codes])`` (same sorted categories), without a Python loop per frame."""
+    used = np.unique(codes).tolist()
+    strs = [labels[c] for c in used]
+    cats = sorted(set(strs))
+    pos = {x: i for i, x in enumerate(cats)}
+    remap = np.zeros(len(labels), dtype=np.int64)
+    for c, x in zip(used, strs, strict=True):
+        remap[c] = pos[x]
+    return pd.Categorical.from_codes(remap[codes], categories=cats)
+
+
+def _velocity_command(
+    v: Any, u: Any, c0: float, c1: float, c2: float, yaw_input: float, vp: VehicleParams
+) -> tuple[float, float, float]:
+    """The velocity sent to the vehicle: ``v + u`` (u = u_ref or u_safe), or zero when idle.
+
+    Idle as in the authors' loop: the operator's command ``|v_cmd| < idle_speed``
+    (0.01 m/s) with the yaw stick inside the dead band.  The test is on the
+    operator's command, not on ``v + u``, which differs from it under assistance.
+    """
+    if math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) < vp.idle_speed and abs(yaw_input) <= vp.yaw_deadband:
+        return (0.0, 0.0, 0.0)
+    u0, u1, u2 = u.tolist()
+    return (v[0] + u0, v[1] + u1, v[2] + u2)
 
 
 def run_trial(
@@ -120,8 +156,8 @@ def run_trial(
 
     ``operator``: the participant's parameters (default: drawn by
     :func:`~aerohaptix.sim.pilot.sample_operator` from ``seed``) or a ready
-    :class:`SimulatedOperator` (or any object with ``reset(scene)`` and
-    ``act(observation) -> OperatorCommand``).  ``preset``: the CBF preset (``paper``: the
+    :class:`SimulatedOperator` (its generator reseeded from ``seed``), or any object
+    with ``reset(scene)`` and ``act(observation) -> OperatorCommand``.  ``preset``: the CBF preset (``paper``: the
     authors' constants, or ``default``).  ``layout``: the vest layout (name, file
     or :class:`~aerohaptix.vest.Layout`).  ``vest_mode``: the virtual transport's
     ``"ble"`` (Bluetooth latency + chains) or ``"chain"`` timing.  The flight ends
@@ -131,6 +167,8 @@ def run_trial(
     from aerohaptix.vest import builtin_layout, load_layout
     from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
     from aerohaptix.vest.vest import Vest
+
+    start = time.perf_counter()
 
     feedback, device, assist = condition_info(condition)
     if not (frame_rate > 0 and math.isfinite(frame_rate)):
@@ -151,7 +189,10 @@ def run_trial(
     ids = tuple(int(i) for i in lay.ids)
 
     rng = np.random.default_rng([int(seed), 7])
-    if isinstance(operator, SimulatedOperator) or (hasattr(operator, "act") and hasattr(operator, "reset")):
+    if isinstance(operator, SimulatedOperator):
+        op = operator  # reseeded from the trial's seed, so reusing the object repeats the flight
+        op.reset(scene, seed=rng)
+    elif hasattr(operator, "act") and hasattr(operator, "reset"):
         op = operator  # a ready operator (anything with reset(scene) and act(observation))
         op.reset(scene)
     else:
@@ -198,15 +239,18 @@ def run_trial(
     L_oact = np.full((n_max, m_obs), -1, dtype=np.int16)  # and the actuator it chose
 
     felt = np.zeros(n_act, dtype=np.int64)
+    # actuator levels sent / felt are logged where they change and filled forward after the loop
+    lev_changes: list[tuple[int, np.ndarray]] = []
+    felt_changes: list[tuple[int, np.ndarray]] = []
     pending: list[tuple[float, int, int, int]] = []  # (time, seq, actuator, duty)
     seq = 0
     force = np.zeros(3)
     goal = scene.tunnel.length
     axis, sign = scene.tunnel.axis, scene.tunnel.sign
     upward = scene.direction == "upward"
-    zeros3 = (0.0, 0.0, 0.0)
     pc = time.perf_counter_ns
     wall0 = time.perf_counter()
+    setup = wall0 - start
     n = 0
     n_walls = len(scene.walls)
     last_contact = None
@@ -224,16 +268,19 @@ def run_trial(
         visible = cam.visible(q, yaw)
         t1 = pc()
         # what has reached the person's skin by now
-        while pending and pending[0][0] <= t + 1e-12:
-            _, _, k, duty = heapq.heappop(pending)
-            felt[k] = duty
+        if pending and pending[0][0] <= t + 1e-12:
+            while pending and pending[0][0] <= t + 1e-12:
+                _, _, k, duty = heapq.heappop(pending)
+                felt[k] = duty
+            felt_changes.append((i, felt.copy()))
         cmd = op.act(Observation(t, q, v, yaw, visible, felt if feedback == "vibration" else None,
                                  force if feedback == "force" else None, last_contact))
         t2 = pc()
         v_cmd = cmd.v_cmd
         c0, c1, c2 = v_cmd.tolist()
         c_y, s_y = math.cos(yaw), math.sin(yaw)
-        u_ref = np.array([c_y * c0 - s_y * c1 - vv[0], s_y * c0 + c_y * c1 - vv[1], c2 - vv[2]])
+        r0, r1, r2 = c_y * c0 - s_y * c1 - vv0, s_y * c0 + c_y * c1 - vv1, c2 - vv2
+        u_ref = np.array([r0, r1, r2])
         state = State(q, v, yaw)
         if multi is not None:
             fb = multi.render(state, u_ref, obstacles)
@@ -258,6 +305,7 @@ def run_trial(
             lkey = levels.tobytes()
             if lkey != last_key:
                 last_key = lkey
+                lev_changes.append((i, levels.copy()))
                 ncmd = len(vest.set(levels))
             if ncmd:
                 rep = transport.last_report
@@ -275,21 +323,14 @@ def run_trial(
         if feedback == "force":
             force = force_feedback(u_safe, u_ref, yaw, gain=pre.force_gain, axes="paper", limit=pre.force_limit)
         t4 = pc()
-        u0, u1, u2 = (u_safe if assist else u_ref).tolist()
-        v_c = (vv[0] + u0, vv[1] + u1, vv[2] + u2)
         yin = float(cmd.yaw_input)
-        if (
-            math.sqrt(v_c[0] * v_c[0] + v_c[1] * v_c[1] + v_c[2] * v_c[2]) < vp.idle_speed
-            and abs(yin) <= vp.yaw_deadband
-        ):
-            v_c = zeros3
+        v_c = _velocity_command(vv, u_safe if assist else u_ref, c0, c1, c2, yin, vp)
         yaw_rate = (yin * vp.yaw_rate if abs(yin) > vp.yaw_deadband else 0.0) if upward else 0.0
         contact = veh.step(v_c, yaw_rate, dt)
         last_contact = None if contact is None or contact.index < n_walls else contact.index - n_walls
         t5 = pc()
         # --- log
         f0, f1, f2 = force.tolist() if feedback == "force" else (0.0, 0.0, 0.0)
-        r0, r1, r2 = u_ref.tolist()
         s0, s1, s2 = u_safe.tolist()
         F[i] = (t, qv0, qv1, qv2, vv0, vv1, vv2, yaw, c0, c1, c2, yin, r0, r1, r2, s0, s1, s2,
                 f0, f1, f2, wire)
@@ -299,20 +340,26 @@ def run_trial(
             L_cpos[i] = contact.point
         else:
             I[i] = (0, -1, int(np.count_nonzero(visible)), getattr(op, "n_known", 0), nvib, ncmd)
-        if levels is not None:
-            L_lev[i] = levels
-            L_felt[i] = felt
         t6 = pc()
         L_stage[i] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         n = i + 1
-        if stop_at_goal and q[axis] * sign > goal:
+        if stop_at_goal and (qv0, qv1, qv2)[axis] * sign > goal:
             break
-    wall = time.perf_counter() - wall0
+    finish0 = time.perf_counter()
+    loop = finish0 - wall0
+    if feedback == "vibration":
+        for changes, arr in ((lev_changes, L_lev), (felt_changes, L_felt)):
+            for k, (i0, row) in enumerate(changes):
+                i1 = changes[k + 1][0] if k + 1 < len(changes) else n
+                arr[i0:i1] = row
     if vest is not None:
         vest.close()
 
     sl = slice(0, n)
     names = tuple(collider.names)
+    st_index: dict[Any, int] = {}
+    st_codes = np.array([st_index.setdefault(x, len(st_index)) for x in L_status], dtype=np.int64)
+    st_seen = list(st_index)
     Fs, Is = F[sl], I[sl]
     obj = Is[:, 1]
     yaw_l = Fs[:, 7]
@@ -328,13 +375,13 @@ def run_trial(
         "along": Fs[:, 1 + axis] * sign,
         "collided": Is[:, 0].astype(bool),
         "collision_object": obj,
-        "collision_name": pd.Categorical([names[k] if k >= 0 else "" for k in obj]),
+        "collision_name": _categorical(obj + 1, ["", *names]),
         "collision_x": L_cpos[sl, 0], "collision_y": L_cpos[sl, 1], "collision_z": L_cpos[sl, 2],
         "vcmd_x": Fs[:, 8], "vcmd_y": Fs[:, 9], "vcmd_z": Fs[:, 10],
         "yaw_input": Fs[:, 11],
         "u_ref_x": Fs[:, 12], "u_ref_y": Fs[:, 13], "u_ref_z": Fs[:, 14],
         "u_safe_x": Fs[:, 15], "u_safe_y": Fs[:, 16], "u_safe_z": Fs[:, 17],
-        "solver_status": pd.Categorical([_status_code(x) for x in L_status]),
+        "solver_status": _categorical(st_codes, [_status_code(x) for x in st_seen]),
     }
     du = Fs[:, 15:18] - Fs[:, 12:15]
     c_y, s_y = np.cos(yaw_l), np.sin(yaw_l)
@@ -360,9 +407,13 @@ def run_trial(
         for k, nm in enumerate(obstacles.names or [f"row_{j}" for j in range(m_obs)]):
             cols[f"obstacle_level_{nm}"] = L_olev[sl, k]
             cols[f"obstacle_actuator_{nm}"] = L_oact[sl, k]
-    log = pd.DataFrame(cols)
-    metrics = compute_metrics(log, goal=goal)
+    log = pd.DataFrame(cols, copy=False)
+    metrics = metrics_from_arrays(Fs[:, 0], Fs[:, 1:4], cols["along"], Fs[:, 8:11], Fs[:, 11], cols["collided"],
+                                  obj, Fs[:, 12:15], Fs[:, 15:18], goal=goal)
     stage_seconds = {s_name: float(L_stage[sl, s_i].sum()) * 1e-9 for s_i, s_name in enumerate(STAGES)}
+    finish = time.perf_counter() - finish0
+    stage_seconds["setup"] = setup
+    stage_seconds["finish"] = finish
     return TrialResult(
         scene=scene,
         condition=condition,
@@ -370,7 +421,7 @@ def run_trial(
         log=log,
         metrics=metrics,
         stage_seconds=stage_seconds,
-        wall_seconds=wall,
+        wall_seconds=setup + loop + finish,
         frames=n,
         obstacle_names=tuple(o.name for o in scene.obstacles),
         actuator_ids=ids,

@@ -207,6 +207,20 @@ class Collider:
             b1 = min(int(math.floor((s1 - self._b0) / bucket)), nb - 1)
             for b in range(b0, b1 + 1):
                 self._buckets[b].append(i)
+        # per bucket, each candidate's bounding box grown by the radius (centre, half sizes):
+        # a sphere that touches the shape lies strictly inside it, so the exact test can be skipped
+        obs = scene.obstacles
+        self._boxes: list[list[tuple[float, float, float, float, float, float]]] = [
+            [
+                (float(obs[i].center[0]), float(obs[i].center[1]), float(obs[i].center[2]),
+                 float(obs[i].half_extents[0]) + r + 1e-9, float(obs[i].half_extents[1]) + r + 1e-9,
+                 float(obs[i].half_extents[2]) + r + 1e-9)
+                for i in bl
+            ]
+            for bl in self._buckets
+        ]
+        c0, c1 = self._cross
+        self._walls_safe = (c0, self._lo[c0], self._hi[c0], c1, self._lo[c1], self._hi[c1])
 
     def candidates(self, q) -> list[int]:
         b = int((q[self._axis] - self._b0) // self._bucket)
@@ -295,10 +309,28 @@ class Collider:
 
         Returns (object index, penetration depth) or (-1, 0.0) without contact.
         """
+        # fast exit (most sub-steps): clear of the walls and of every candidate's grown box;
+        # both are necessary conditions of a contact, so the result is the same as contacts()
+        k0, lo0, hi0, k1, lo1, hi1 = self._walls_safe
+        a = self._axis
+        qa = q[a]
+        r = self.radius
+        if not (self._lo[a] <= qa <= self._hi[a]) or (
+            q[k0] - lo0 >= r and hi0 - q[k0] >= r and q[k1] - lo1 >= r and hi1 - q[k1] >= r
+        ):
+            b = int((qa - self._b0) // self._bucket)
+            if 0 <= b < len(self._boxes):
+                x, y, z = q
+                for cx, cy, cz, ex, ey, ez in self._boxes[b]:
+                    if abs(x - cx) < ex and abs(y - cy) < ey and abs(z - cz) < ez:
+                        break
+                else:
+                    return -1, 0.0
+            else:
+                return -1, 0.0
         hits = self.contacts(q)
         if not hits:
             return -1, 0.0
-        r = self.radius
         best, depth = -1, 0.0
         for idx, sd, n in hits:
             pen = r - sd
@@ -332,6 +364,7 @@ class Vehicle:
         self.q = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
         self.yaw = 0.0
+        self._dt = math.nan
 
     def reset(self, q=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw: float = 0.0) -> None:
         self.q = [float(x) for x in q]
@@ -345,9 +378,12 @@ class Vehicle:
         if s > p.max_speed:
             f = p.max_speed / s
             vx, vy, vz = vx * f, vy * f, vz * f
-        h = dt / self.substeps
-        alpha = math.exp(-h / p.tau)
-        beta = p.tau * (1.0 - alpha)
+        if dt != self._dt:  # the exact step's factors, once per frame length
+            self._dt = dt
+            self._h = dt / self.substeps
+            self._alpha = math.exp(-self._h / p.tau)
+            self._beta = p.tau * (1.0 - self._alpha)
+        h, alpha, beta = self._h, self._alpha, self._beta
         q, v = self.q, self.v
         col = self.collider
         best, depth, point = -1, 0.0, None
@@ -427,6 +463,7 @@ class Camera:
             [[sh, -ch, 0.0], [sh, ch, 0.0], [sv, 0.0, -cv], [sv, 0.0, cv], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
         )
         self._offsets = np.array([0.0, 0.0, 0.0, 0.0, p.near, -p.range])
+        self._occlusion = bool(p.occlusion)
         self._yaw = None
         self._set_yaw(0.0)
 
@@ -443,13 +480,17 @@ class Camera:
             support = support + self._r_cyl[None, :] * np.sqrt(np.maximum(1.0 - nk * nk, 0.0))
         # visible iff for all planes: n.(c - q) + support >= offset  <=>  n.c + support - offset >= n.q
         self._lhs = planes @ self._c.T + support - self._offsets[:, None]
+        self._lhs_t = np.ascontiguousarray(self._lhs.T)  # (N, 6): one row per obstacle
 
     def visible(self, q, yaw: float = 0.0) -> np.ndarray:
         """Boolean mask (N,) of the obstacles in view from position ``q`` with heading ``yaw``."""
-        self._set_yaw(float(yaw))
-        mask = (self._lhs >= (self._planes @ np.asarray(q, dtype=float))[:, None]).all(axis=0)
-        if self.params.occlusion and mask.any():
-            mask = self._unoccluded(np.asarray(q, dtype=float), mask)
+        if yaw != self._yaw:
+            self._set_yaw(float(yaw))
+        if not (isinstance(q, np.ndarray) and q.dtype == np.float64):
+            q = np.asarray(q, dtype=float)
+        mask = _all_rows(self._lhs_t >= self._planes @ q, axis=1)
+        if self._occlusion and mask.any():
+            mask = self._unoccluded(q, mask)
         return mask
 
     def _unoccluded(self, q: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -483,6 +524,9 @@ class Camera:
             if _segment_hits(self._kinds[j], self._c[j], self._h[j], int(self._axis[j]), a, d):
                 return True
         return False
+
+
+_all_rows = np.logical_and.reduce  # ndarray.all without its Python-level wrapper
 
 
 def _segment_hits(kind: int, c: np.ndarray, h: np.ndarray, axis: int, a: np.ndarray, d: np.ndarray) -> bool:
