@@ -8,13 +8,20 @@ the speed-up against the reimplementation of the authors' approach
 (``benchmarks/_authors_slsqp.py``: SLSQP global + SLSQP per obstacle) measured in
 the same run.  Also: agreement with the baseline, a 10,000-point cloud, and how
 the cost grows with the number of obstacles.
+
+The compiled (numba) kernel is used when available; the numpy reference path
+(what ``AEROHAPTIX_NO_NUMBA=1`` selects) is timed in the same run, and the kernel's
+cold compile time and cached load time are measured in fresh subprocesses.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +39,7 @@ from aerohaptix.cbf import (  # noqa: E402
     PointCloud,
     State,
     Superellipsoids,
+    _kernels,
 )
 
 
@@ -125,6 +133,28 @@ def _time(fn, items, repeat: int = 3) -> np.ndarray:
     return best
 
 
+def _numpy_path(obj):  # noqa: ANN001, ANN202
+    """The same renderer / solver on the numpy reference path."""
+    obj._kern = None
+    if isinstance(obj, MultiCBF):
+        obj._global._kern = None
+    return obj
+
+
+def _compile_times() -> tuple[float, float]:
+    """(cold compile, cached load) of the kernel in fresh processes with an empty numba cache."""
+    code = "import time; t = time.perf_counter(); from aerohaptix.cbf import _kernels; " \
+           "assert _kernels.kernel() is not None; print(time.perf_counter() - t)"
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env.pop("AEROHAPTIX_NO_NUMBA", None)
+        for _ in range(2):
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            out.append(float(res.stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
+
+
 def _us(x: float) -> str:
     return f"{x * 1e6:,.1f} us" if x < 1e-3 else f"{x * 1e3:,.2f} ms"
 
@@ -145,16 +175,22 @@ def main() -> None:
     paper = MultiCBF(dirs, "paper")
     default = MultiCBF(dirs, "default")
     glob = GlobalCBF("paper")
+    paper_np = _numpy_path(MultiCBF(dirs, "paper"))
+    glob_np = _numpy_path(GlobalCBF("paper"))
+    compiled = paper._kern is not None
     slsqp_rng = np.random.default_rng(args.seed + 1)
 
     t_base = np.median(_time(lambda f: authors_frame(f[0].q, f[0].v, f[0].yaw, f[1], authors, dirs, slsqp_rng), base_frames))
     t_paper = _time(lambda f: paper.render(f[0], f[1], obs), frames)
     t_default = _time(lambda f: default.render(f[0], f[1], obs), frames)
     t_glob = _time(lambda f: glob.solve(f[0], f[1], obs), frames)
+    t_paper_np = _time(lambda f: paper_np.render(f[0], f[1], obs), frames)
+    t_glob_np = _time(lambda f: glob_np.solve(f[0], f[1], obs), frames)
     changed = np.array([paper.render(s, u, obs).status != "unconstrained" for s, u in frames])
 
     print(f"## CBF per frame: paper scene (4 walls + 15 obstacles), {len(frames)} frames "
-          f"({changed.mean():.0%} with the global QP active), baseline {len(base_frames)} frames\n")
+          f"({changed.mean():.0%} with the global QP active), baseline {len(base_frames)} frames; "
+          f"compiled kernel: {'yes' if compiled else 'NO (numba missing or AEROHAPTIX_NO_NUMBA=1)'}\n")
     print("| method | median per frame | p95 | speed-up vs authors' SLSQP |")
     print("|---|---|---|---|")
     print(f"| authors' approach (SLSQP global + per obstacle), reimplemented | {_us(t_base)} | | 1x |")
@@ -162,6 +198,8 @@ def main() -> None:
         ("MultiCBF + global CBF, `paper` preset", t_paper),
         ("MultiCBF + global CBF, `default` preset", t_default),
         ("global CBF alone (`GlobalCBF.solve`)", t_glob),
+        ("MultiCBF + global CBF, `paper` preset, numpy path", t_paper_np),
+        ("global CBF alone, numpy path", t_glob_np),
     ):
         print(f"| {name} | {_us(float(np.median(t)))} | {_us(float(np.percentile(t, 95)))} | {t_base / np.median(t):,.0f}x |")
     for name, t in (("paper preset, frames with the QP active", t_paper[changed]),
@@ -196,6 +234,13 @@ def main() -> None:
     print(f"| {n_pts:,} points, MultiCBF + global CBF | {_us(float(np.median(t_cloud)))} | "
           f"{_us(float(np.percentile(t_cloud, 95)))} | {t_base / np.median(t_cloud):,.1f}x |")
     print(f"| {n_pts:,} points, building the container (once per sensor frame) | {_us(float(np.median(t_build)))} | | |\n")
+
+    if _kernels.kernel() is not None and not args.quick:
+        cold, warm = _compile_times()
+        print("| kernel start-up (fresh process, includes importing numba) | time |")
+        print("|---|---|")
+        print(f"| cold: compile, empty cache | {cold:.1f} s |")
+        print(f"| cached: load from the cache | {warm:.2f} s |\n")
 
     # Scaling with the number of obstacles.
     print("| obstacles (superellipsoids, random in a 100 m cube) | MultiCBF + global per frame | per obstacle | vs authors' SLSQP (19 obstacles) |")

@@ -27,6 +27,10 @@ Public API (stable; see docs/cbf.md):
   ``.render(state, u_ref, obstacles, *, force=False) -> Feedback``; ``.force(...)``.
 - ``force_feedback(u_safe, u_ref, yaw, gain=2.0, axes="body", limit=None)``.
 - ``Preset``, ``PRESETS``, ``get_preset(name)``; ``SolverStatus``; ``CBFError``.
+
+Speed: with numba installed, ``render`` and ``solve`` run one compiled kernel per
+frame (``_kernels``, same results as the numpy code to 1e-12); without it, or with
+``AEROHAPTIX_NO_NUMBA=1``, the numpy code runs.
 """
 
 from aerohaptix.cbf.barriers import (

@@ -718,9 +718,19 @@ class Obstacles:
             raise CBFError(f"expected {start} names", field="obstacles.names", value=len(self.names))
         for arr in (self.kinds, self.index, self.priority):
             arr.setflags(write=False)
+        self._kscene: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return self.size
+
+    def _kernel_scene(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled kernel's static arrays of this scene, built on first use (see _kernels)."""
+        ks = self._kscene
+        if ks is None:
+            from aerohaptix.cbf._kernels import scene_arrays
+
+            ks = self._kscene = scene_arrays(self)
+        return ks
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{k}={s.stop - s.start}" for k, s in self.slices.items() if s.stop > s.start)

@@ -33,6 +33,7 @@ from typing import Any
 import daqp
 import numpy as np
 
+from aerohaptix.cbf import _kernels
 from aerohaptix.cbf.barriers import CBFError, Obstacles, _vec3
 from aerohaptix.cbf.dynamics import Bounds, as_state, yaw_matrix
 
@@ -154,6 +155,92 @@ def _try_active(
     return du
 
 
+_SEARCH_STEPS = 8
+
+
+def _eq_solve(a: np.ndarray, c: np.ndarray, rows: list[int]) -> tuple[list[float], list[float]] | None:
+    """``(du, lam)`` with the 1 to 3 ``rows`` active as equalities (Python floats); None if singular."""
+    k = len(rows)
+    rl = a[rows].tolist()
+    cl = c[rows].tolist()
+    if k == 1:
+        ((ax, ay, az),) = rl
+        nn = ax * ax + ay * ay + az * az
+        if not nn > 1e-300:
+            return None
+        lam0 = cl[0] / nn
+        return [lam0 * ax, lam0 * ay, lam0 * az], [lam0]
+    if k == 2:
+        (ax, ay, az), (cx, cy, cz) = rl
+        g00 = ax * ax + ay * ay + az * az
+        g11 = cx * cx + cy * cy + cz * cz
+        g01 = ax * cx + ay * cy + az * cz
+        det = g00 * g11 - g01 * g01
+        if not det > 1e-12 * g00 * g11:
+            return None
+        r0, r1 = cl
+        l0 = (g11 * r0 - g01 * r1) / det
+        l1 = (g00 * r1 - g01 * r0) / det
+        return [l0 * ax + l1 * cx, l0 * ay + l1 * cy, l0 * az + l1 * cz], [l0, l1]
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = rl
+    p0 = (by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx)
+    p1 = (cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax)
+    p2 = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
+    det = ax * p0[0] + ay * p0[1] + az * p0[2]
+    scale = math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz) * (cx * cx + cy * cy + cz * cz))
+    if not abs(det) > 1e-9 * scale:
+        return None
+    c0, c1, c2 = cl
+    d = [(c0 * p0[i] + c1 * p1[i] + c2 * p2[i]) / det for i in range(3)]
+    return d, [(p[0] * d[0] + p[1] * d[1] + p[2] * d[2]) / det for p in (p0, p1, p2)]
+
+
+def _duals_bad(lams: list[float]) -> bool:
+    return min(lams) < -_DUAL_TOL * (1.0 + max(abs(x) for x in lams))
+
+
+def _search(
+    a: np.ndarray, c: np.ndarray, first: int, dlohi: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """A few steps of a primal active-set search from row ``first``; ``(du, rows)`` only if KKT holds.
+
+    Adds the most violated row, drops the most negative multiplier, swaps a row out
+    when three are active; the final set is accepted by :func:`_try_active` (the
+    exact KKT test), so the answer is the QP's optimum or None (then DAQP).
+    """
+    rows = [first]
+    for _ in range(_SEARCH_STEPS):
+        sol = _eq_solve(a, c, rows)
+        if sol is None:
+            return None
+        du, lams = sol
+        if _duals_bad(lams):
+            del rows[lams.index(min(lams))]
+            if not rows:
+                return None
+            continue
+        gap = c - a @ np.array(du)
+        r = int(np.argmax(gap))
+        if not gap[r] > _FEAS_TOL * (1.0 + max(abs(x) for x in c[rows].tolist())):
+            act = np.array(sorted(rows), dtype=np.int64)
+            exact = _try_active(a, c, act, dlohi)
+            return None if exact is None else (exact, act)
+        if r in rows:
+            return None
+        if len(rows) < 3:
+            rows.append(r)
+            continue
+        for i in range(3):
+            cand = [*rows[:i], *rows[i + 1 :], r]
+            sol = _eq_solve(a, c, cand)
+            if sol is not None and not _duals_bad(sol[1]):
+                rows = cand
+                break
+        else:
+            return None
+    return None
+
+
 def solve_qp(
     a: Any,
     b: Any,
@@ -222,6 +309,9 @@ def _solve(
             du = _try_active(a, c, rows, dlohi)
             if du is not None:
                 return GlobalResult(u_ref + du, SolverStatus.OPTIMAL, rows)
+        found = _search(a, c, int(np.argmax(c)), dlohi)
+        if found is not None:
+            return GlobalResult(u_ref + found[0], SolverStatus.OPTIMAL, found[1])
         du0 = np.zeros(3)
     else:
         viol = a @ du0 < c
@@ -395,6 +485,8 @@ class GlobalCBF:
         self.force_limit = None if cfg["force_limit"] is None else float(cfg["force_limit"])
         self._warm: np.ndarray | None = None
         self._warm_obs: Obstacles | None = None
+        self._kern = _kernels.kernel()
+        self._fpar, self._ipar, self._lohi_k = _kernel_options(self)
 
     def reset(self) -> None:
         """Forget the warm start (e.g. at a new scene)."""
@@ -407,8 +499,18 @@ class GlobalCBF:
         u_ref = _vec3("u_ref", u_ref).copy()  # results must not alias the caller's array
         if not isinstance(obstacles, Obstacles):
             raise CBFError("expected Obstacles", field="obstacles", value=type(obstacles).__name__)
-        vals = obstacles._evaluate(st.q, st.v, self.sensing_range)
-        res = self._solve_c(vals.grad, self._residual(vals, st.v, u_ref), u_ref, obstacles)
+        kern = self._kern
+        if kern is not None:  # compiled path: same results as the numpy code below
+            kinds, prm, order = obstacles._kernel_scene()
+            warm = self._warm if self._warm_obs is obstacles else None
+            fbuf, ibuf, _ = kern(
+                kinds, prm, st.q, st.v, u_ref, self._fpar, self._ipar, self._lohi_k, _NO_PROJ, order,
+                _warm_arg(warm), False,
+            )
+            res = self._finish(ibuf, fbuf, False, st, u_ref, warm, obstacles)
+        else:
+            vals = obstacles._evaluate(st.q, st.v, self.sensing_range)
+            res = self._solve_c(vals.grad, self._residual(vals, st.v, u_ref), u_ref, obstacles)
         if force:
             res = self._with_force(res, u_ref, st.yaw)
         return res
@@ -427,6 +529,53 @@ class GlobalCBF:
         self._warm_obs = obstacles
         return res
 
+    def _finish(
+        self, qinfo: np.ndarray, fbuf: np.ndarray, render: bool, st: Any, u_ref: np.ndarray, warm: Any,
+        obstacles: Obstacles,
+    ) -> GlobalResult:
+        """The GlobalResult of a kernel frame (DAQP here when the closed form was not optimal).
+
+        Up to :data:`_NUMPY_ROWS_MAX` rows, DAQP gets the rows of the numpy evaluation,
+        bit for bit those of the numpy path, so that both paths agree to far better
+        than DAQP's own tolerance (1e-10); such frames are rare and slow anyway.
+        Larger scenes use the kernel's rows (equal to rounding; re-evaluating 100,000
+        rows with numpy would cost ~20 ms): the answers then agree to DAQP's tolerance.
+        """
+        code = int(qinfo[0])
+        u_safe = fbuf[0:3]
+        if code == _kernels.QP_UNCONSTRAINED:
+            res = GlobalResult(u_ref, SolverStatus.UNCONSTRAINED, _EMPTY_I)
+        elif code == _kernels.QP_WARM:
+            res = GlobalResult(u_safe, SolverStatus.OPTIMAL, warm)
+        elif code == _kernels.QP_WORST:
+            res = GlobalResult(u_safe, SolverStatus.OPTIMAL, qinfo[2 : 2 + int(qinfo[1])].copy())
+        elif code == _kernels.QP_BOX:
+            res = GlobalResult(u_safe, SolverStatus.OPTIMAL, _EMPTY_I)
+        else:  # as _solve does before calling DAQP
+            if len(obstacles) <= _NUMPY_ROWS_MAX:
+                vals = obstacles._evaluate(st.q, st.v, self.sensing_range)
+                a = vals.grad
+                c = self._residual(vals, st.v, u_ref)
+            else:
+                a, c = _kernels.qp_rows(fbuf, len(obstacles), render)
+            lohi = self._lohi
+            dlohi = None
+            du0 = None
+            if lohi is not None:
+                dlohi = (lohi[0] - u_ref, lohi[1] - u_ref)
+                du0 = np.minimum(np.maximum(0.0, dlohi[0]), dlohi[1])
+                if not du0.any():
+                    du0 = None
+            if du0 is None:
+                du0 = np.zeros(3)
+                viol = c > 0.0
+            else:
+                viol = a @ du0 < c
+            res = _daqp(a, c, u_ref, du0, viol, dlohi, warm, self.slack_weight)
+        self._warm = res.active
+        self._warm_obs = obstacles
+        return res
+
     def _with_force(self, res: GlobalResult, u_ref: np.ndarray, yaw: float) -> GlobalResult:
         f = force_feedback(
             res.u_safe, u_ref, yaw, gain=self.force_gain, axes=self.force_axes, limit=self.force_limit
@@ -436,6 +585,49 @@ class GlobalCBF:
     def force(self, u_safe: Any, u_ref: Any, yaw: float = 0.0) -> np.ndarray:
         """The force-feedback vector with this solver's gain, axis mapping and limit."""
         return force_feedback(u_safe, u_ref, yaw, gain=self.force_gain, axes=self.force_axes, limit=self.force_limit)
+
+
+_NO_PROJ = np.zeros((3, 0))
+_NUMPY_ROWS_MAX = 256
+_NO_WARM = np.zeros(0, dtype=np.int64)
+
+
+def _warm_arg(warm: np.ndarray | None) -> np.ndarray:
+    """The warm start as the kernel takes it: a writable int64 array, empty for none."""
+    if warm is None or not 0 < warm.shape[0] <= 3:
+        return _NO_WARM
+    if warm.dtype != np.int64 or not warm.flags.writeable:
+        return np.array(warm, dtype=np.int64)
+    return warm
+
+
+def _kernel_options(solver: Any, preset: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(fpar, ipar, lohi)`` arrays of the compiled kernel for a GlobalCBF (and its MultiCBF preset)."""
+    k = _kernels
+    fpar = np.zeros(6)
+    ipar = np.zeros(9, dtype=np.int64)
+    fpar[k.F_NEG_K1] = solver._neg_k1
+    fpar[k.F_K2] = solver.k2
+    fpar[k.F_RANGE] = solver.sensing_range
+    lohi = np.zeros((2, 3))
+    if solver._lohi is not None:
+        ipar[k.I_BOUNDS] = 1
+        lohi[0] = solver._lohi[0]
+        lohi[1] = solver._lohi[1]
+    if preset is not None:
+        p = preset
+        fpar[k.F_KV] = p.k_v
+        fpar[k.F_DEADBAND] = p.deadband
+        fpar[k.F_TIE_TOL] = p.tie_tol
+        ipar[k.I_DIRECTION] = ("center", "nearest").index(p.direction)
+        ipar[k.I_TIES] = ("all", "first").index(p.ties)
+        ipar[k.I_COMBINE] = ("last", "max", "sum").index(p.combine)
+        ipar[k.I_MAX_ACTIVE] = -1 if p.max_active is None else int(p.max_active)
+        ipar[k.I_GATE] = 1 if p.gate else 0
+        ipar[k.I_QUANTIZE] = ("floor", "round", "ceil").index(p.quantize)
+        ipar[k.I_MIN_LEVEL] = int(p.min_level)
+        ipar[k.I_INFEASIBLE] = -1 if p.infeasible_level is None else int(p.infeasible_level)
+    return fpar, ipar, lohi
 
 
 def _gain(name: str, value: Any) -> float:

@@ -7,7 +7,9 @@ each in-range obstacle project ``u_ref`` onto its own constraint
 bounded one-constraint QP).  Violated obstacles get a level from
 ``k_v |u_safe_i - u_ref|``, an actuator from the largest dot product between the
 body-frame obstacle direction and the layout's directions, and are combined per
-actuator.  All of it is array code: no Python loop over obstacles.
+actuator.  All of it is array code: no Python loop over obstacles; with numba the
+whole frame is one call of the compiled kernel in :mod:`aerohaptix.cbf._kernels`
+(same results; the numpy code here is the reference and the fallback).
 """
 
 from __future__ import annotations
@@ -18,9 +20,16 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix.cbf._kernels import views as _views
 from aerohaptix.cbf.barriers import CBFError, Obstacles, _vec3
 from aerohaptix.cbf.dynamics import Bounds, as_state, yaw_matrix
-from aerohaptix.cbf.global_cbf import GlobalCBF, SolverStatus, _bounds_arrays
+from aerohaptix.cbf.global_cbf import (
+    GlobalCBF,
+    SolverStatus,
+    _bounds_arrays,
+    _kernel_options,
+    _warm_arg,
+)
 from aerohaptix.cbf.presets import Preset, get_preset
 
 __all__ = ["MAX_LEVEL", "Feedback", "MultiCBF", "project_halfspaces"]
@@ -268,7 +277,7 @@ class MultiCBF:
             raise CBFError("deadband and tie_tol must be >= 0", field="deadband", value=(p.deadband, p.tie_tol))
         self.preset = p
         self.directions = _directions(layout)
-        self._dirs_t = np.ascontiguousarray(self.directions.T)
+        self._dirs_t = np.array(self.directions.T, order="C")  # writable: one kernel signature
         self._proj = self._dirs_t
         self._proj_yaw = 0.0
         self._global = GlobalCBF(
@@ -279,6 +288,8 @@ class MultiCBF:
         self._k2 = self._global.k2
         self._range = self._global.sensing_range
         self._n = self.directions.shape[0]
+        self._kern = self._global._kern
+        self._fpar, self._ipar, self._lohi_k = _kernel_options(self._global, p)
 
     def __len__(self) -> int:
         return self._n
@@ -302,6 +313,8 @@ class MultiCBF:
         u_ref = _vec3("u_ref", u_ref).copy()  # results must not alias the caller's array
         if not isinstance(obstacles, Obstacles):
             raise CBFError("expected Obstacles", field="obstacles", value=type(obstacles).__name__)
+        if self._kern is not None:
+            return self._render_kernel(st, u_ref, obstacles, force)
         p = self.preset
         v = st.v
         vals = obstacles._evaluate(st.q, v, self._range)
@@ -343,6 +356,32 @@ class MultiCBF:
         return Feedback(
             levels, p.frequency, u_ref, glob.u_safe, glob.status, glob.active, gated,
             u_i, viol, infeas, vals.in_range, magnitude, level, actuator, f,
+        )
+
+    def _render_kernel(self, st: Any, u_ref: np.ndarray, obstacles: Obstacles, force: bool) -> Feedback:
+        """render() through the compiled kernel (same results as the numpy code in render)."""
+        g = self._global
+        kinds, prm, order = obstacles._kernel_scene()
+        warm = g._warm if g._warm_obs is obstacles else None
+        yaw = st.yaw
+        if yaw == 0.0:
+            proj = self._dirs_t
+        elif yaw == self._proj_yaw:
+            proj = self._proj
+        else:
+            proj = self._proj = yaw_matrix(yaw) @ self._dirs_t
+            self._proj_yaw = yaw
+        fbuf, ibuf, bbuf = self._kern(
+            kinds, prm, st.q, st.v, u_ref, self._fpar, self._ipar, self._lohi_k, proj, order, _warm_arg(warm), True
+        )
+        _, u_i, mag, qinfo, level, actuator, levels, in_range, viol, infeas = _views(fbuf, ibuf, bbuf, len(kinds))
+        glob = g._finish(qinfo, fbuf, True, st, u_ref, warm, obstacles)
+        status = glob.status
+        gated = bool(self.preset.gate and status is SolverStatus.UNCONSTRAINED)
+        f = g.force(glob.u_safe, u_ref, yaw) if force else None
+        return Feedback(
+            levels, self.preset.frequency, u_ref, glob.u_safe, status, glob.active, gated,
+            u_i, viol, infeas, in_range, mag, level, actuator, f,
         )
 
     def _assign(
