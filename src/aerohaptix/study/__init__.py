@@ -1,0 +1,47 @@
+"""The user study: its design, questionnaires, statistics, simulated runs and report.
+
+Typical use::
+
+    from aerohaptix.study import make_plan, simulate_study, analyze_trials
+    plan = make_plan(12, seed=1)                 # 3x3 Latin square, session plans
+    trials = simulate_study(12, seed=1)          # simulated operators, one row per flight
+    results = analyze_trials(trials)             # RM-ANOVA + Bonferroni post-hoc, as SPSS
+    print(results["collision_events"].text())
+
+See docs/study.md.  Simulated operators are a model, not people.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "design": ("CONDITIONS", "DIRECTIONS", "DesignError", "ParticipantPlan", "Step", "StudyPlan",
+               "balance_table", "draw_probe_distance", "latin_square", "load_plan", "make_plan",
+               "probe_frame", "save_plan", "williams_design"),
+    "questionnaires": ("LIKERT_QUESTIONS", "TLX_SUBSCALES", "ItemAnalysis", "QuestionnaireError", "analyze_questionnaires", "analyze_sa",
+                       "load_responses", "raw_tlx", "tlx_scores", "validate_responses", "weighted_tlx"),
+    "stats": ("OBJECTIVE_METRICS", "AnovaResult", "Effect", "FriedmanResult", "MetricAnalysis", "StatsError",
+              "analyze_trials", "format_f", "format_p", "friedman", "pairwise_main", "pairwise_simple",
+              "posthoc", "rm_anova", "stars", "wilcoxon_pairwise"),
+    "simulate": ("TRIAL_COLUMNS", "TrialsError", "load_trials", "save_trials", "simulate_study"),
+    "report": ("objective_figure", "summary_html", "summary_markdown", "write_report"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'aerohaptix.study' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"aerohaptix.study.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+__all__ = sorted(_WHERE)

@@ -1,0 +1,395 @@
+"""The study's design: counterbalanced condition orders and each participant's session plan.
+
+The paper (Section VI) ran three feedback conditions (NA, FSC, VSC) in a 3x3 Latin
+square order; within each condition a five-minute practice round, then one tunnel
+per flying direction (forward, right, upward), then the questionnaires (NASA-TLX
+and four sense-of-control questions).  The authors had three pre-made maps per
+direction, and "random placement" was a choice among them.  In every trial the
+simulation paused once for the situational-awareness probe, the first time the
+distance along the tunnel passed a random integer from 10 to 39 m.
+
+Everything here is pure and deterministic by ``seed``; :class:`StudyPlan` is saved
+and loaded as JSON (``aerohaptix-study-plan``, version 1).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "CONDITIONS",
+    "DEVICES",
+    "DIRECTIONS",
+    "PROBE_RANGE_M",
+    "DesignError",
+    "ParticipantPlan",
+    "Step",
+    "StudyPlan",
+    "balance_table",
+    "draw_probe_distance",
+    "latin_square",
+    "load_plan",
+    "make_plan",
+    "probe_frame",
+    "save_plan",
+    "williams_design",
+]
+
+CONDITIONS: tuple[str, ...] = ("NA", "FSC", "VSC")
+DIRECTIONS: tuple[str, ...] = ("forward", "right", "upward")
+PROBE_RANGE_M: tuple[int, int] = (10, 39)  # inclusive, as the authors drew it
+#: input / output devices per condition, as in the paper
+DEVICES: dict[str, str] = {
+    "NA": "gamepad",
+    "FSC": "falcon (force feedback)",
+    "VSC": "gamepad + vest (vibrotactile)",
+    "FSA": "falcon (force feedback, assisted)",
+    "VSA": "gamepad + vest (vibrotactile, assisted)",
+}
+QUESTIONNAIRES: tuple[str, ...] = ("nasa_tlx", "sense_of_control")
+_FORMAT = "aerohaptix-study-plan"
+_VERSION = 1
+
+
+class DesignError(ValueError):
+    """A bad design parameter or plan file (names the file, field and value)."""
+
+
+def _derive(seed: int, *keys: int) -> int:
+    """A 32-bit seed derived from ``seed`` and ``keys`` (independent streams, order-free)."""
+    return int(np.random.SeedSequence([int(seed), *map(int, keys)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def _check_levels(name: str, levels: Sequence[str]) -> tuple[str, ...]:
+    levels = tuple(str(x) for x in levels)
+    if not levels:
+        raise DesignError(f"{name}: expected at least one level, got none")
+    if len(set(levels)) != len(levels):
+        raise DesignError(f"{name}: levels must be distinct, got {list(levels)}")
+    return levels
+
+
+def latin_square(levels: Sequence[str], seed: int | np.random.Generator = 0) -> tuple[tuple[str, ...], ...]:
+    """A random k x k Latin square of ``levels``: each level once per row (sequence) and column (position).
+
+    Built from the cyclic square with its rows, columns and symbols permuted by
+    ``seed``, so it is still a Latin square.
+    """
+    levels = _check_levels("levels", levels)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    k = len(levels)
+    rows, cols, syms = rng.permutation(k), rng.permutation(k), rng.permutation(k)
+    return tuple(tuple(levels[syms[(rows[i] + cols[j]) % k]] for j in range(k)) for i in range(k))
+
+
+def williams_design(levels: Sequence[str], seed: int | np.random.Generator = 0) -> tuple[tuple[str, ...], ...]:
+    """Williams' carry-over balanced sequences: k rows for even k, 2k (a square and its mirror) for odd k.
+
+    For three conditions that is all six orders.  Symbols are permuted by ``seed``.
+    """
+    levels = _check_levels("levels", levels)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    k = len(levels)
+    first = [0]
+    lo, hi = 1, k - 1
+    while len(first) < k:
+        first.append(lo)
+        lo += 1
+        if len(first) < k:
+            first.append(hi)
+            hi -= 1
+    rows = [[(x + i) % k for x in first] for i in range(k)]
+    if k % 2 == 1:
+        rows += [r[::-1] for r in rows]
+    syms = rng.permutation(k)
+    return tuple(tuple(levels[syms[x]] for x in r) for r in rows)
+
+
+def draw_probe_distance(rng: np.random.Generator, probe_range: tuple[int, int] = PROBE_RANGE_M) -> int:
+    """The situational-awareness probe's distance: a random integer in ``probe_range`` (m, inclusive)."""
+    lo, hi = probe_range
+    return int(rng.integers(lo, hi + 1))
+
+
+def probe_frame(along: Sequence[float], distance: float) -> int | None:
+    """Index of the first frame whose distance along the tunnel passes ``distance`` (None if never)."""
+    a = np.asarray(along, dtype=float)
+    idx = np.nonzero(a > distance)[0]
+    return int(idx[0]) if len(idx) else None
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a session: ``kind`` is ``practice``, ``trial`` or ``questionnaire``.
+
+    Trials carry ``direction``, ``block`` (1-based position of the condition),
+    ``position`` (1-based within the block), ``index`` (1-based over the session),
+    ``map`` (which of the direction's pre-made maps), ``map_seed`` (the seed of
+    that map when it is generated) and ``probe_along_m``.
+    """
+
+    kind: str
+    condition: str
+    device: str | None = None
+    duration_s: float | None = None
+    direction: str | None = None
+    block: int | None = None
+    position: int | None = None
+    index: int | None = None
+    map: int | None = None
+    map_seed: int | None = None
+    probe_along_m: int | None = None
+    instruments: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in asdict(self).items() if v is not None and v != ()}
+        if self.instruments:
+            d["instruments"] = list(self.instruments)
+        return d
+
+
+@dataclass(frozen=True)
+class ParticipantPlan:
+    """One participant's session: their sequence (row of the design) and ordered steps."""
+
+    participant: int
+    sequence: int
+    condition_order: tuple[str, ...]
+    steps: tuple[Step, ...]
+
+    @property
+    def trials(self) -> tuple[Step, ...]:
+        """The flights, in the order flown."""
+        return tuple(s for s in self.steps if s.kind == "trial")
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """The whole study: design rows, map seeds and every participant's plan."""
+
+    seed: int
+    conditions: tuple[str, ...]
+    directions: tuple[str, ...]
+    design: str
+    direction_order: str
+    n_maps: int
+    practice_s: float
+    sequences: tuple[tuple[str, ...], ...]
+    map_seeds: dict[str, tuple[int, ...]]
+    participants: tuple[ParticipantPlan, ...]
+    probe_range: tuple[int, int] = PROBE_RANGE_M
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def trials_frame(self) -> pd.DataFrame:
+        """One row per trial: participant, sequence, condition, direction, block, position, index, map, map_seed, probe_along_m."""
+        import pandas as pd
+
+        rows = [
+            {"participant": p.participant, "sequence": p.sequence, "condition": s.condition,
+             "direction": s.direction, "block": s.block, "position": s.position, "index": s.index,
+             "map": s.map, "map_seed": s.map_seed, "probe_along_m": s.probe_along_m}
+            for p in self.participants for s in p.trials
+        ]
+        return pd.DataFrame(rows)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": _FORMAT, "version": _VERSION, "seed": self.seed,
+            "conditions": list(self.conditions), "directions": list(self.directions),
+            "design": self.design, "direction_order": self.direction_order, "n_maps": self.n_maps,
+            "practice_s": self.practice_s, "probe_range_m": list(self.probe_range),
+            "sequences": [list(s) for s in self.sequences],
+            "map_seeds": {d: list(v) for d, v in self.map_seeds.items()},
+            "notes": list(self.notes),
+            "participants": [
+                {"participant": p.participant, "sequence": p.sequence,
+                 "condition_order": list(p.condition_order), "steps": [s.to_dict() for s in p.steps]}
+                for p in self.participants
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, source: str = "<dict>") -> StudyPlan:
+        """Rebuild a plan from :meth:`to_dict` output; errors name ``source`` and the JSON path."""
+
+        def need(obj: Any, key: str, path: str) -> Any:
+            if not isinstance(obj, dict) or key not in obj:
+                raise DesignError(f"{source}: {path}{key}: missing")
+            return obj[key]
+
+        if not isinstance(d, dict) or d.get("format") != _FORMAT:
+            got = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise DesignError(f"{source}: format: expected {_FORMAT!r}, got {got!r}")
+        if d.get("version") != _VERSION:
+            raise DesignError(f"{source}: version: expected {_VERSION}, got {d.get('version')!r}")
+        conditions = tuple(need(d, "conditions", ""))
+        directions = tuple(need(d, "directions", ""))
+        step_fields = set(Step.__dataclass_fields__)
+        parts = []
+        for i, p in enumerate(need(d, "participants", "")):
+            steps = []
+            for j, s in enumerate(need(p, "steps", f"participants[{i}].")):
+                where = f"participants[{i}].steps[{j}]"
+                if not isinstance(s, dict):
+                    raise DesignError(f"{source}: {where}: expected an object, got {s!r}")
+                unknown = set(s) - step_fields
+                if unknown:
+                    raise DesignError(f"{source}: {where}.{sorted(unknown)[0]}: unknown field")
+                kind = need(s, "kind", where + ".")
+                if kind not in ("practice", "trial", "questionnaire"):
+                    raise DesignError(f"{source}: {where}.kind: expected practice, trial or questionnaire, got {kind!r}")
+                cond = need(s, "condition", where + ".")
+                if cond not in conditions:
+                    raise DesignError(f"{source}: {where}.condition: expected one of {list(conditions)}, got {cond!r}")
+                if kind == "trial":
+                    dirn = need(s, "direction", where + ".")
+                    if dirn not in directions:
+                        raise DesignError(f"{source}: {where}.direction: expected one of {list(directions)}, got {dirn!r}")
+                    pr = need(s, "probe_along_m", where + ".")
+                    if not isinstance(pr, int) or isinstance(pr, bool):
+                        raise DesignError(f"{source}: {where}.probe_along_m: expected an integer, got {pr!r}")
+                s = dict(s)
+                s["instruments"] = tuple(s.get("instruments", ()))
+                steps.append(Step(**s))
+            parts.append(ParticipantPlan(int(need(p, "participant", f"participants[{i}].")),
+                                         int(need(p, "sequence", f"participants[{i}].")),
+                                         tuple(need(p, "condition_order", f"participants[{i}].")), tuple(steps)))
+        return cls(
+            seed=int(need(d, "seed", "")), conditions=conditions, directions=directions,
+            design=str(need(d, "design", "")), direction_order=str(need(d, "direction_order", "")),
+            n_maps=int(need(d, "n_maps", "")), practice_s=float(need(d, "practice_s", "")),
+            sequences=tuple(tuple(s) for s in need(d, "sequences", "")),
+            map_seeds={k: tuple(int(x) for x in v) for k, v in need(d, "map_seeds", "").items()},
+            participants=tuple(parts),
+            probe_range=tuple(d.get("probe_range_m", PROBE_RANGE_M)),  # type: ignore[arg-type]
+            notes=tuple(d.get("notes", ())),
+        )
+
+
+def _assign(n: int, n_seq: int, rng: np.random.Generator) -> list[int]:
+    """Sequence index per participant: consecutive blocks of ``n_seq`` participants each take every sequence once."""
+    out: list[int] = []
+    while len(out) < n:
+        out.extend(int(x) for x in rng.permutation(n_seq))
+    return out[:n]
+
+
+def make_plan(
+    n_participants: int = 12,
+    *,
+    seed: int = 0,
+    conditions: Sequence[str] = CONDITIONS,
+    directions: Sequence[str] = DIRECTIONS,
+    design: str = "latin",
+    direction_order: str = "fixed",
+    n_maps: int = 3,
+    practice_s: float = 300.0,
+    probe_range: tuple[int, int] = PROBE_RANGE_M,
+) -> StudyPlan:
+    """Plan a study of ``n_participants``; deterministic by ``seed``.
+
+    ``design``: ``"latin"`` (the paper's k x k Latin square, participants assigned
+    to its rows in shuffled blocks of k, so with 12 participants each row has 4) or
+    ``"williams"`` (carry-over balanced: all 6 orders for 3 conditions).
+    ``direction_order`` within a condition: ``"fixed"`` (as listed; the paper does
+    not give the order), ``"latin"`` (rows of a Latin square of directions, shifted
+    per block) or ``"random"``.  Each participant flies a different one of the
+    ``n_maps`` maps of a direction in each condition (a random permutation) when
+    ``n_maps >= len(conditions)``, otherwise a random map per trial.
+    """
+    if isinstance(n_participants, bool) or not isinstance(n_participants, int | np.integer) or n_participants < 1:
+        raise DesignError(f"n_participants: expected an integer >= 1, got {n_participants!r}")
+    conditions = _check_levels("conditions", conditions)
+    directions = _check_levels("directions", directions)
+    if design not in ("latin", "williams"):
+        raise DesignError(f"design: expected 'latin' or 'williams', got {design!r}")
+    if direction_order not in ("fixed", "latin", "random"):
+        raise DesignError(f"direction_order: expected 'fixed', 'latin' or 'random', got {direction_order!r}")
+    if isinstance(n_maps, bool) or not isinstance(n_maps, int) or n_maps < 1:
+        raise DesignError(f"n_maps: expected an integer >= 1, got {n_maps!r}")
+    if not (np.isfinite(practice_s) and practice_s >= 0):
+        raise DesignError(f"practice_s: expected a number >= 0, got {practice_s!r}")
+    lo, hi = (int(probe_range[0]), int(probe_range[1]))
+    if not (0 <= lo <= hi):
+        raise DesignError(f"probe_range: expected 0 <= low <= high, got {probe_range!r}")
+    seed = int(seed)
+    rng = np.random.default_rng([seed, 0x5D])
+    sequences = latin_square(conditions, rng) if design == "latin" else williams_design(conditions, rng)
+    dir_square = latin_square(directions, rng)
+    map_seeds = {d: tuple(_derive(seed, 1, i, m) for m in range(n_maps)) for i, d in enumerate(directions)}
+    assignment = _assign(n_participants, len(sequences), rng)
+    parts = []
+    for p in range(n_participants):
+        prng = np.random.default_rng([seed, 0x5E, p])
+        order = sequences[assignment[p]]
+        maps: dict[str, list[int]] = {}
+        for d in directions:
+            if n_maps >= len(conditions):
+                maps[d] = [int(x) for x in prng.permutation(n_maps)[: len(conditions)]]
+            else:
+                maps[d] = [int(x) for x in prng.integers(0, n_maps, len(conditions))]
+        steps: list[Step] = []
+        index = 0
+        for b, cond in enumerate(order):
+            if direction_order == "fixed":
+                dirs = directions
+            elif direction_order == "latin":
+                dirs = dir_square[(assignment[p] + b) % len(directions)]
+            else:
+                dirs = tuple(directions[i] for i in prng.permutation(len(directions)))
+            steps.append(Step("practice", cond, device=DEVICES.get(cond), duration_s=float(practice_s), block=b + 1))
+            ci = conditions.index(cond)
+            for pos, d in enumerate(dirs):
+                index += 1
+                m = maps[d][ci]
+                steps.append(Step("trial", cond, device=DEVICES.get(cond), direction=d, block=b + 1,
+                                  position=pos + 1, index=index, map=m, map_seed=map_seeds[d][m],
+                                  probe_along_m=draw_probe_distance(prng, (lo, hi))))
+            steps.append(Step("questionnaire", cond, block=b + 1, instruments=QUESTIONNAIRES))
+        parts.append(ParticipantPlan(p + 1, assignment[p] + 1, tuple(order), tuple(steps)))
+    notes = (
+        "condition order: rows of a " + ("Latin square" if design == "latin" else "Williams design")
+        + ", participants assigned to rows in shuffled blocks",
+        f"direction order within a condition: {direction_order}",
+        "probe: the simulation pauses the first time the distance along the tunnel passes probe_along_m",
+    )
+    return StudyPlan(seed, conditions, directions, design, direction_order, n_maps, float(practice_s),
+                     sequences, map_seeds, tuple(parts), (lo, hi), notes)
+
+
+def balance_table(plan: StudyPlan) -> pd.DataFrame:
+    """Counts of each condition (rows) at each block position (columns): equal counts mean a balanced order."""
+    import pandas as pd
+
+    k = len(plan.conditions)
+    counts = np.zeros((k, k), dtype=int)
+    for p in plan.participants:
+        for b, c in enumerate(p.condition_order):
+            counts[plan.conditions.index(c), b] += 1
+    return pd.DataFrame(counts, index=list(plan.conditions), columns=[f"block{b + 1}" for b in range(k)])
+
+
+def save_plan(plan: StudyPlan, path: str | Path) -> Path:
+    """Write ``plan`` as JSON."""
+    path = Path(path)
+    path.write_text(json.dumps(plan.to_dict(), indent=1) + "\n")
+    return path
+
+
+def load_plan(path: str | Path) -> StudyPlan:
+    """Read a plan written by :func:`save_plan`; errors name the file and the JSON path."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DesignError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    return StudyPlan.from_dict(data, source=str(path))

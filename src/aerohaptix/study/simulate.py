@@ -1,0 +1,175 @@
+"""A whole study flown by simulated operators, before anyone is recruited.
+
+Each simulated participant is one :func:`aerohaptix.sim.sample_operator` draw
+(seeded from the study seed and the participant number); they fly the conditions
+in their row of the Latin square (:func:`aerohaptix.study.design.make_plan`), one
+tunnel per direction in each.  Scenes are drawn as the authors did: three maps
+per direction are generated once (seeded), and each participant flies a
+different one of them in each condition.  Every seed is fixed before any flight,
+so the result is the same whatever the number of worker processes.
+
+Simulated operators are a documented model (docs/sim.md), not people, and were
+never tuned to reproduce the paper's results.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from aerohaptix.study.design import CONDITIONS, DIRECTIONS, StudyPlan, _derive, make_plan
+
+__all__ = ["TRIAL_COLUMNS", "TrialsError", "load_trials", "save_trials", "simulate_study"]
+
+#: the columns of a trials table, in order (metrics as :mod:`aerohaptix.sim.metrics` computes them)
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "participant", "sequence", "condition", "direction", "block", "position", "index", "map", "map_seed",
+    "probe_along_m", "operator_seed", "trial_seed",
+    "distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement", "mean_speed_mps",
+    "completed", "frames",
+)
+_METRICS = ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
+            "mean_speed_mps", "completed", "frames")
+_REQUIRED = ("participant", "condition", "direction")
+
+
+class TrialsError(ValueError):
+    """A trials file that cannot be read or lacks a column (names the file and field)."""
+
+
+def _fly(job: dict[str, Any]) -> dict[str, Any]:
+    """One flight (runs in a worker process too): scene from its seed, operator from its seed."""
+    from aerohaptix.sim import GeneratorConfig, Tunnel, generate_scene, run_trial, sample_operator
+
+    cfg = GeneratorConfig(**job["scene_config"]) if job["scene_config"] else None
+    tunnel = replace(Tunnel(direction=job["direction"]), length=job["tunnel_length"])
+    scene = generate_scene(job["direction"], job["map_seed"], config=cfg, tunnel=tunnel)
+    res = run_trial(scene, job["condition"], sample_operator(job["operator_seed"]), seed=job["trial_seed"],
+                    preset=job["preset"], max_time=job["max_time"])
+    row = {k: job[k] for k in TRIAL_COLUMNS if k in job}
+    for k in _METRICS:
+        v = res.metrics[k]
+        row[k] = bool(v) if k == "completed" else v
+    return row
+
+
+def simulate_study(
+    n_participants: int = 12,
+    *,
+    seed: int,
+    preset: str = "paper",
+    conditions: Sequence[str] = CONDITIONS,
+    directions: Sequence[str] = DIRECTIONS,
+    progress: Callable[[int, int], None] | None = None,
+    plan: StudyPlan | None = None,
+    workers: int = 1,
+    max_time: float = 120.0,
+    tunnel_length: float = 50.0,
+    scene_config: dict[str, Any] | None = None,
+) -> pd.DataFrame:
+    """Fly a simulated study; one row per participant x condition x direction (:data:`TRIAL_COLUMNS`).
+
+    ``plan``: the session plans to follow (default: ``make_plan(n_participants,
+    seed=seed, ...)``, the paper's Latin square).  ``progress(done, total)`` is
+    called after each flight.  ``workers`` > 1 flies in a process pool; the rows are
+    the same either way.  ``max_time``, ``tunnel_length`` and ``scene_config``
+    (fields of :class:`aerohaptix.sim.GeneratorConfig`) shorten flights for quick
+    looks and tests; the defaults are the paper's 50 m tunnels with 15 obstacles.
+    """
+    if plan is None:
+        plan = make_plan(n_participants, seed=seed, conditions=conditions, directions=directions)
+    elif len(plan.participants) != n_participants:
+        raise TrialsError(f"plan: has {len(plan.participants)} participants, n_participants is {n_participants}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise TrialsError(f"workers: expected an integer >= 1, got {workers!r}")
+    from aerohaptix.cbf import get_preset
+    from aerohaptix.sim import CONDITIONS as SIM_CONDITIONS
+
+    get_preset(preset)  # an unknown preset fails here (a ValueError), not in a worker
+
+    for c in plan.conditions:
+        if c not in SIM_CONDITIONS:
+            raise TrialsError(f"conditions: expected names from {list(SIM_CONDITIONS)}, got {c!r}")
+    jobs = []
+    for p in plan.participants:
+        op_seed = _derive(seed, 2, p.participant)
+        for s in p.trials:
+            jobs.append({
+                "participant": p.participant, "sequence": p.sequence, "condition": s.condition,
+                "direction": s.direction, "block": s.block, "position": s.position, "index": s.index,
+                "map": s.map, "map_seed": s.map_seed, "probe_along_m": s.probe_along_m,
+                "operator_seed": op_seed, "trial_seed": _derive(seed, 3, p.participant, s.index or 0),
+                "preset": preset, "max_time": float(max_time), "tunnel_length": float(tunnel_length),
+                "scene_config": dict(scene_config or {}),
+            })
+    total = len(jobs)
+    rows: list[dict[str, Any]] = []
+    if workers == 1:
+        for k, job in enumerate(jobs):
+            rows.append(_fly(job))
+            if progress:
+                progress(k + 1, total)
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for k, row in enumerate(pool.map(_fly, jobs, chunksize=1)):
+                rows.append(row)
+                if progress:
+                    progress(k + 1, total)
+    df = pd.DataFrame(rows, columns=list(TRIAL_COLUMNS))
+    df = df.sort_values(["participant", "index"], kind="stable").reset_index(drop=True)
+    df.attrs["seed"] = int(seed)
+    df.attrs["preset"] = preset
+    return df
+
+
+def save_trials(trials: pd.DataFrame, path: str | Path) -> Path:
+    """Write a trials table: Parquet for ``.parquet``, else CSV."""
+    path = Path(path)
+    if path.suffix.lower() == ".parquet":
+        trials.to_parquet(path, index=False)
+    else:
+        trials.to_csv(path, index=False)
+    return path
+
+
+def load_trials(path: str | Path) -> pd.DataFrame:
+    """Read a trials table (Parquet or CSV, real or simulated), keeping the condition ``NA`` as a string.
+
+    Needs ``participant``, ``condition`` and ``direction``; metric columns are
+    numeric.  Errors name the file and the column.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        if path.suffix.lower() == ".parquet":
+            df = pd.read_parquet(path)
+        else:
+            # "NA" is a condition, not a missing value
+            df = pd.read_csv(path, keep_default_na=False, na_values=["", "nan", "NaN"])
+    except (ValueError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise TrialsError(f"{path}: cannot read as a table ({exc})") from None
+    for col in _REQUIRED:
+        if col not in df.columns:
+            raise TrialsError(f"{path}: column {col!r}: missing (columns: {', '.join(map(str, df.columns))})")
+    for col in ("condition", "direction"):
+        df[col] = df[col].astype(str)
+    for col in ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
+                "mean_speed_mps"):
+        if col in df.columns:
+            num = pd.to_numeric(df[col], errors="coerce")
+            bad = num.isna() & df[col].notna()
+            if bad.any():
+                i = int(np.nonzero(bad.to_numpy())[0][0])
+                raise TrialsError(f"{path}: row {i + 2}: field {col!r}: expected a number, got {df[col].iloc[i]!r}")
+            df[col] = num
+    return df
