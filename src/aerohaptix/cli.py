@@ -17,6 +17,7 @@ from aerohaptix.layoutopt.cli import app as _layout_app
 from aerohaptix.sim.cli import app as _sim_app
 from aerohaptix.sim.demo import demo as _demo
 from aerohaptix.study.cli import app as _study_app
+from aerohaptix.teleop.cli import app as _teleop_app
 from aerohaptix.vest.cli import app as _vest_app
 
 __all__ = ["app", "main"]
@@ -34,6 +35,9 @@ app.add_typer(_vest_app, name="vest", help="Drive the vest: scan, test, set, lat
 app.add_typer(_sim_app, name="sim", help="Simulated flights: scenes and single trials.")
 app.add_typer(_layout_app, name="layout", help="Perceptual data and actuator-layout optimisation.")
 app.add_typer(_study_app, name="study", help="User study: design, simulated runs, analysis.")
+app.add_typer(
+    _teleop_app, name="teleop", help="Live flying: gamepad/Falcon, simulator/AirSim, vest/force."
+)
 
 
 def _version(value: bool) -> None:

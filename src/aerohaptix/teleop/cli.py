@@ -1,0 +1,183 @@
+"""``aerohaptix teleop``: fly live with a gamepad or the Falcon, in the simulator or AirSim.
+
+``aerohaptix teleop fly --world sim --input gamepad --condition VSC --transport ble``
+
+Imports stay light: numpy, the CBF, pygame and the AirSim client load when a
+flight starts.  Errors are one line on stderr (exit 2 for bad input, 1 for a
+failure).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["app", "fly"]
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="Live teleoperation: gamepad or Falcon, simulator or AirSim, vest or force feedback.")
+
+WORLDS = ("sim", "airsim")
+INPUTS = ("auto", "gamepad", "scripted", "falcon")
+CONDITIONS = ("NA", "FSC", "VSC", "FSA", "VSA")
+TRANSPORTS = ("virtual", "ble", "serial")
+
+
+@app.callback()
+def _teleop() -> None:
+    """Live teleoperation: gamepad or Falcon, simulator or AirSim, vest or force feedback."""
+
+
+def _one_line(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Bad input -> ``error: ...`` and exit 2; a failure -> exit 1; never a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except (ValueError, FileNotFoundError, IsADirectoryError) as err:
+            if os.environ.get("AEROHAPTIX_DEBUG"):
+                raise
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(2) from None
+        except (RuntimeError, OSError) as err:
+            if os.environ.get("AEROHAPTIX_DEBUG"):
+                raise
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(1) from None
+
+    return wrapper
+
+
+def _choice(name: str, value: str, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise typer.BadParameter(f"expected one of {', '.join(options)}, got {value!r}", param_hint=name)
+    return value
+
+
+def _axes(text: str | None) -> Any:
+    from aerohaptix.teleop.inputs import XboxAxes
+
+    if text is None:
+        return XboxAxes()
+    try:
+        f, r, u, y = (int(x) for x in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected four axis numbers FORWARD,RIGHT,UP,YAW, got {text!r}",
+                                 param_hint="--axes") from None
+    return XboxAxes(forward=f, right=r, up=u, yaw=y)
+
+
+@app.command("fly")
+@_one_line
+def fly(
+    world: Annotated[str, typer.Option(help="sim (in-process simulator) or airsim ((Cosys-)AirSim over RPC).")] = "sim",
+    input_: Annotated[str, typer.Option("--input", help="auto (falcon for FSC/FSA, else gamepad), gamepad, scripted or falcon.")] = "auto",
+    condition: Annotated[str, typer.Option(help="NA, FSC, VSC, or the assisted FSA, VSA.")] = "VSC",
+    transport: Annotated[str, typer.Option(help="Vest transport for VSC/VSA: virtual, ble or serial.")] = "virtual",
+    port: Annotated[str | None, typer.Option(help="Serial port of the vest (--transport serial).")] = None,
+    ble_name: Annotated[str | None, typer.Option(help="Bluetooth name of the vest (--transport ble).")] = None,
+    layout: Annotated[str, typer.Option(help="Vest layout: built-in name or layout file.")] = "aerohaptix-32",
+    scene_file: Annotated[Path | None, typer.Option("--scene", help="Scene file (.json native, else the authors' JSON lines); default: generate one.")] = None,
+    direction: Annotated[str, typer.Option(help="Direction of a generated scene: forward, right or upward.")] = "forward",
+    seed: Annotated[int, typer.Option(help="Seed of a generated scene.")] = 0,
+    duration: Annotated[float, typer.Option(help="Stop after this many seconds.")] = 120.0,
+    log: Annotated[Path | None, typer.Option(help="Write the per-frame log here (Parquet, or CSV for .csv).")] = None,
+    preset: Annotated[str, typer.Option(help="CBF preset: paper or default.")] = "paper",
+    frame_rate: Annotated[float, typer.Option(help="Frames per second (the authors: 50).")] = 50.0,
+    speed: Annotated[float, typer.Option(help="Scripted input: forward speed (m/s).")] = 2.5,
+    fast: Annotated[bool, typer.Option("--fast", help="Do not pace to the wall clock (sim world only).")] = False,
+    gamepad: Annotated[int, typer.Option(help="Gamepad number.")] = 0,
+    axes: Annotated[str | None, typer.Option(help="Gamepad axis numbers FORWARD,RIGHT,UP,YAW (default 3,2,1,0).")] = None,
+    airsim_host: Annotated[str, typer.Option(help="AirSim RPC host.")] = "127.0.0.1",
+    airsim_port: Annotated[int, typer.Option(help="AirSim RPC port.")] = 41451,
+    place: Annotated[bool, typer.Option(help="Spawn the scene's obstacles and walls in AirSim.")] = False,
+    takeoff: Annotated[bool, typer.Option(help="Take off in AirSim before flying.")] = True,
+    falcon_host: Annotated[str, typer.Option(help="Falcon server host.")] = "127.0.0.1",
+    falcon_port: Annotated[int, typer.Option(help="Falcon server port.")] = 5555,
+) -> None:
+    """Fly one live flight; Ctrl-C or the gamepad's Start button ends it, the log is written either way."""
+    _choice("--world", world, WORLDS)
+    _choice("--input", input_, INPUTS)
+    _choice("--condition", condition, CONDITIONS)
+    _choice("--transport", transport, TRANSPORTS)
+    if not duration > 0:
+        raise typer.BadParameter(f"expected > 0 seconds, got {duration!r}", param_hint="--duration")
+    if fast and world != "sim":
+        raise typer.BadParameter("only the sim world can run unpaced", param_hint="--fast")
+    force_cond = condition in ("FSC", "FSA")
+    vib_cond = condition in ("VSC", "VSA")
+    if input_ == "auto":
+        input_ = "falcon" if force_cond else "gamepad"
+    gamepad_axes = _axes(axes)
+
+    from aerohaptix.sim.scene import generate_scene
+    from aerohaptix.sim.scenefile import load_scene
+    from aerohaptix.teleop.falcon import FalconClient, FalconInput
+    from aerohaptix.teleop.inputs import GamepadInput, ScriptedInput
+    from aerohaptix.teleop.loop import SimWorld, TeleopLoop
+
+    scene = load_scene(scene_file) if scene_file is not None else generate_scene(direction, seed)
+    with ExitStack() as stack:
+        falcon = None
+        if force_cond or input_ == "falcon":
+            falcon = stack.enter_context(FalconClient(falcon_host, falcon_port))
+        if world == "sim":
+            w: Any = SimWorld(scene, preset=preset)
+        else:
+            from aerohaptix.teleop.airsim import AirSimWorld
+
+            w = stack.enter_context(AirSimWorld(scene, host=airsim_host, port=airsim_port, preset=preset,
+                                                place=place, walls=place, takeoff=takeoff))
+        if input_ == "gamepad":
+            inputs: Any = stack.enter_context(GamepadInput(gamepad, axes=gamepad_axes))
+        elif input_ == "falcon":
+            inputs = FalconInput(falcon)
+        else:
+            inputs = ScriptedInput.constant(speed)
+        vest = None
+        if vib_cond:
+            from aerohaptix.vest import Vest, make_transport
+
+            opts: dict[str, Any] = {}
+            if transport == "serial":
+                if port is None:
+                    raise typer.BadParameter("--transport serial needs --port", param_hint="--port")
+                opts["port"] = port
+            elif transport == "ble" and ble_name is not None:
+                opts["name"] = ble_name
+            lay = _layout(layout)
+            tr = make_transport(transport, layout=lay) if transport == "virtual" else make_transport(transport, **opts)
+            vest = stack.enter_context(Vest(lay, tr))
+        loop = TeleopLoop(w, inputs, vest=vest, force_device=falcon if force_cond else None, condition=condition,
+                          preset=preset, frame_rate=frame_rate, log=log, layout=layout,
+                          lock_yaw=scene.direction != "upward", realtime=not fast)
+        typer.echo(f"flying {scene.name} ({scene.direction}) in {world}, {condition}, input {input_}; "
+                   "Ctrl-C or Start to stop", err=True)
+        res = loop.run(duration)
+    df = res.log
+    collided = int(df["collided"].sum()) if res.frames else 0
+    typer.echo(f"{res.frames} frames, stopped: {res.stop_reason}, {res.overruns} late frames, "
+               f"{collided} collided frames")
+    if res.frames:
+        typer.echo(f"mean input disagreement {df['input_disagreement'].mean():.3f} m/s^2; stage costs (us): "
+                   + ", ".join(f"{k} {v:.0f}" for k, v in res.stage_means_us().items()))
+    if res.log_path is not None:
+        typer.echo(f"log: {res.log_path}")
+
+
+def _layout(name: str) -> Any:
+    from aerohaptix.vest import builtin_layout, load_layout
+
+    try:
+        return builtin_layout(name)
+    except (KeyError, ValueError):
+        return load_layout(name)
