@@ -38,6 +38,43 @@ class _Null(Transport):
         pass
 
 
+class _FramedVest(VirtualVest):
+    """A VirtualVest the transport must hand real frames to (its receive_ble is overridden).
+
+    The transport then takes the byte-level route: ``encode_ble`` into 60-byte writes,
+    then ``receive_ble`` parses each slot again, as before the transport's fast path.
+    """
+
+    def receive_ble(self, frame, t=None):
+        return super().receive_ble(frame, t)
+
+
+def _multicbf_like(n: int, frames: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """A sparse frame sequence as MultiCBF gives it: at most 2 actuators on, every frame a change.
+
+    Each frame changes one thing: a level steps up or down, an active actuator
+    moves to another one, one switches on or off. (In the simulated flights levels
+    change on about 1 frame in 4; unchanged frames never reach ``Vest.set`` there.)
+    """
+    out = []
+    lv = np.zeros(n, np.int64)
+    for _ in range(frames):
+        on = np.flatnonzero(lv)
+        r = rng.random()
+        if on.size == 0 or (on.size < 2 and r < 0.3):
+            lv[rng.choice(np.flatnonzero(lv == 0))] = rng.integers(1, 16)
+        elif r < 0.55:
+            i = rng.choice(on)
+            lv[i] = int(np.clip(lv[i] + rng.choice([-3, -1, 1, 3]), 1, 15))
+        elif r < 0.85:
+            i, j = rng.choice(on), rng.choice(np.flatnonzero(lv == 0))
+            lv[j], lv[i] = lv[i], 0
+        else:
+            lv[rng.choice(on)] = 0
+        out.append(lv.copy())
+    return out
+
+
 def _best_us(fn, frames, repeat=5) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -90,6 +127,24 @@ def main() -> None:
     with_emulator = _best_us(emu.set, full[:300], repeat=3)
     emu.close()
 
+    # Vest.set with the virtual vest in the loop, as the simulator runs it: a 50 Hz clock
+    multicbf = _multicbf_like(n, 3000, rng)
+    in_loop = {}
+    for label, vv in (("fast path", VirtualVest), ("encoded frames", _FramedVest)):
+        best = float("inf")
+        for _ in range(7):
+            clock = [0.0]
+            v = Vest(layout, VirtualTransport(vv.from_layout(layout), clock=lambda c=clock: c[0]),
+                     keepalive_hz=0, install_signal_handlers=False)
+            v.open()
+            t = time.perf_counter()
+            for k, f in enumerate(multicbf):
+                clock[0] = 0.02 * k
+                v.set(f)
+            best = min(best, (time.perf_counter() - t) / len(multicbf))
+            v.close()
+        in_loop[label] = best * 1e6
+
     print("## Vest.set: diff + encode per frame\n")
     print("| frame | Vest.set + encode_ble (us) | naive loop (us) | ratio |")
     print("|---|---:|---:|---:|")
@@ -97,6 +152,15 @@ def main() -> None:
         print(f"| {label} | {ours:.1f} | {base:.1f} | {ours / base:.3f} |")
     print(f"\nVest.set alone (full frame, commands only): {only_set:.1f} us; "
           f"with the emulator as transport: {with_emulator:.1f} us per full frame.\n")
+
+    print("## Vest.set with the VirtualTransport in the loop (MultiCBF-like sparse frames)\n")
+    print("| transport path | us per changed frame | ratio |")
+    print("|---|---:|---:|")
+    base = in_loop["encoded frames"]
+    print(f"| fast path (commands to the emulator, no frames) | {in_loop['fast path']:.1f} | "
+          f"{in_loop['fast path'] / base:.3f} |")
+    print(f"| encoded frames (encode_ble + receive_ble, the byte-level route) | {base:.1f} | 1.000 |")
+    print()
 
     lat20 = chain_unit_latency(19)
     lat20_stop = chain_unit_latency(19, start=False)

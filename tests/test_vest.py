@@ -567,3 +567,115 @@ def test_sigterm_during_close_waits_for_the_stops():
     assert p.returncode == -signal.SIGTERM, p.stderr
     state = _final_states(lines)
     assert state and not any(state.values()), state
+
+
+# --------------------------------------------------------------------------- Vest.set against a reference
+
+_FF = sorted(range(N), key=lambda i: (-LAYOUT.actuators[i].address, LAYOUT.actuators[i].chain, i))
+
+
+def _reference_diff(prev_l, prev_f, new, nf, order):
+    """The commands ``set`` must send: the numpy diff as the vest first computed it."""
+    changed = (new != prev_l) | ((new > 0) & (nf != prev_f))
+    idx = [i for i in _FF if changed[i]] if order == "farthest-first" else list(np.flatnonzero(changed))
+    acts = LAYOUT.actuators
+    return [
+        BleCommand(acts[i].chain, acts[i].address, True, int(new[i]), int(nf[i])) if new[i]
+        else BleCommand(acts[i].chain, acts[i].address, False)
+        for i in idx
+    ]
+
+
+_levels = st.lists(st.integers(0, 15), min_size=N, max_size=N)
+_step = st.one_of(
+    st.tuples(st.just("array"), _levels, st.sampled_from(["int64", "uint8", "int8", "float", "list"])),
+    st.tuples(st.just("mapping"), st.dictionaries(st.integers(0, N - 1), st.integers(0, 15), max_size=4)),
+    st.tuples(st.just("sparse"), st.lists(st.tuples(st.integers(0, N - 1), st.integers(0, 15)), max_size=3)),
+    st.tuples(st.just("stop_all")),
+    st.tuples(st.just("refresh")),
+    # the default frequency replaced: read-only (as the vest keeps its own) or writable
+    st.tuples(st.just("frequency"), st.integers(0, 7), st.booleans()),
+    # ... and a writable one changed in place
+    st.tuples(st.just("retune"), st.integers(0, N - 1), st.integers(0, 7)),
+)
+_freq = st.one_of(
+    st.none(), st.integers(0, 7), st.lists(st.integers(0, 7), min_size=N, max_size=N),
+    st.dictionaries(st.integers(0, N - 1), st.integers(0, 7), max_size=3),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(steps=st.lists(st.tuples(_step, _freq), max_size=12), order=st.sampled_from(["farthest-first", "naive"]))
+def test_set_matches_the_reference_diff_on_random_streams(steps, order):
+    vest, emu, clock = _vest(order=order)
+    ids = [a.id for a in LAYOUT.actuators]
+    with vest:
+        prev_l, prev_f = np.zeros(N, np.int64), vest.frequency.copy()
+        for k, (step, freq) in enumerate(steps):
+            clock[0] = 0.05 * k
+            kind = step[0]
+            if kind == "stop_all":
+                vest.stop_all()
+                prev_l = np.zeros(N, np.int64)
+                continue
+            if kind == "refresh":
+                vest.refresh()
+                continue
+            if kind == "frequency":
+                f = np.full(N, step[1], np.int64)
+                f.flags.writeable = step[2]
+                vest.frequency = f
+                continue
+            if kind == "retune":
+                if vest.frequency.flags.writeable:
+                    vest.frequency[step[1]] = step[2]
+                continue
+            if kind == "array":
+                lv = np.array(step[1], dtype=step[2]) if step[2] != "list" else list(step[1])
+                new = np.array(step[1], np.int64)
+            elif kind == "mapping":
+                lv = {ids[i]: v for i, v in step[1].items()}
+                new = prev_l.copy()
+                for i, v in step[1].items():
+                    new[i] = v
+            else:  # a sparse frame: a fresh int64 array, a few actuators changed
+                new = prev_l.copy()
+                for i, v in step[1]:
+                    new[i] = v
+                lv = new.copy()
+            if freq is None:
+                nf = vest.frequency
+            elif isinstance(freq, int):
+                nf = np.full(N, freq, np.int64)
+            elif isinstance(freq, dict):
+                nf = vest.frequency.copy()
+                for i, v in freq.items():
+                    nf[i] = v
+                freq = {ids[i]: v for i, v in freq.items()}
+            else:
+                nf = np.array(freq, np.int64)
+            want = _reference_diff(prev_l, prev_f, new, nf, order)
+            got = vest.set(lv, freq=freq)
+            assert got == want
+            if got:  # a frame that sends nothing keeps the frequencies of the last one that did
+                prev_f = nf.copy()
+            assert np.array_equal(vest.levels, new) and np.array_equal(vest.frequencies, prev_f)
+            run = _running_actuators(emu)
+            assert run == {i: (int(new[i]), int(prev_f[i])) for i in range(N) if new[i]}
+            prev_l = new
+
+
+def test_a_new_or_retuned_default_frequency_restarts_the_running_actuators():
+    vest, emu, _ = _vest()
+    a, b = LAYOUT.actuators[3], LAYOUT.actuators[7]
+    with vest:
+        vest.set({a.id: 5, b.id: 6})
+        assert vest.set({a.id: 5, b.id: 6}) == []  # same read-only default frequency: no change
+        f = np.full(N, 4)  # a writable replacement
+        vest.frequency = f
+        assert len(vest.set({a.id: 5, b.id: 6})) == 2
+        assert emu.unit(a.chain, a.address).freq == 4
+        f[3] = 6  # changed in place: the vest must not assume it is the same as before
+        assert vest.set({a.id: 5, b.id: 6}) == [BleCommand(a.chain, a.address, True, 5, 6)]
+        assert emu.unit(a.chain, a.address) == (True, 5, 6, False)
+        assert vest.set({a.id: 5, b.id: 6}) == []

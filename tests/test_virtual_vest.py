@@ -8,7 +8,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aerohaptix.protocol import BYTE_TIME_S, BleCommand, ChainCommand, encode_ble, encode_chain
+from aerohaptix.protocol import (
+    BYTE_TIME_S,
+    BleCommand,
+    ChainCommand,
+    ProtocolError,
+    _trusted_ble,
+    encode_ble,
+    encode_chain,
+)
 from aerohaptix.vest.layout import builtin_layout
 from aerohaptix.vest.transports import (
     HOP_PROCESSING_S,
@@ -19,6 +27,7 @@ from aerohaptix.vest.transports import (
     make_transport,
     wire_symbol,
 )
+from aerohaptix.vest.transports.virtual import _act_time
 
 B = BYTE_TIME_S
 P = HOP_PROCESSING_S
@@ -364,3 +373,111 @@ def test_make_transport():
     assert isinstance(t, VirtualTransport) and 5 in t.vest.chains
     with pytest.raises(ValueError, match="'virtual', 'ble', 'serial'"):
         make_transport("carrier-pigeon")
+
+
+# --------------------------------------------------------------------------- transport fast path
+
+
+class _FramedVest(VirtualVest):
+    """A VirtualVest that records every BLE write: the transport must hand it real frames."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.frames: list[bytes] = []
+
+    def receive_ble(self, frame, t=None):
+        self.frames.append(bytes(frame))
+        return super().receive_ble(frame, t)
+
+
+_sends = st.lists(
+    st.tuples(_commands, st.floats(0, 0.05), st.one_of(st.none(), st.floats(0, 0.05))), max_size=6
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    sends=_sends,
+    per_write=st.integers(1, 20),
+    latency=st.sampled_from([0.0, 0.002, 0.014]),
+    interval=st.sampled_from([None, 0.0, 0.001]),
+    stray=st.booleans(),
+)
+def test_transport_fast_path_agrees_with_encoded_frames(sends, per_write, latency, interval, stray):
+    units = {0: 8, 1: 3, 3: 6}  # chain 2 has no units; addresses up to 9 run past some chains' ends
+    clock = [0.0]
+
+    def transport(vest):
+        tr = VirtualTransport(vest, per_write=per_write, ble_latency_s=latency,
+                              ble_write_interval_s=interval, clock=lambda: clock[0])
+        tr.open()
+        return tr
+
+    fast = transport(VirtualVest(units))  # valid commands: no frames encoded
+    framed = transport(_FramedVest(units))  # encode_ble + receive_ble (closed form per command)
+    slow = transport(_FramedVest(units, byte_level=True))  # encode_ble + the byte engine
+    if stray:  # unit 2 of chain 0 left armed: its chain's commands go through the byte engine
+        for tr in (fast, framed, slow):
+            tr.vest.receive_chain(0, bytes([(2 << 1) | 1]), 0.0)
+    for cmds, dt, later in sends:
+        clock[0] += dt  # often shorter than a write's traffic: radio and line queues matter
+        if later is not None:  # raw input ahead of the radio: writes may not arrive before it
+            for tr in (fast, framed, slow):
+                tr.vest.receive_chain(2, b"", max(tr.vest.now, clock[0] + latency + later))
+        n0 = len(framed.vest.frames)
+        rf, re, rs = fast.send(cmds), framed.send(cmds), slow.send(cmds)
+        assert framed.vest.frames[n0:] == encode_ble(cmds, per_write)  # a subclass gets frames
+        assert rf == re  # the same report, bit for bit
+        assert [c.command for c in rf.commands] == [c.command for c in rs.commands] == cmds
+        for cf, cs in zip(rf.commands, rs.commands, strict=True):
+            assert (cf.chain, cf.data, cf.received_at, cf.sent_at) == (
+                cs.chain, cs.data, cs.received_at, cs.sent_at)
+            assert [(e.chain, e.address, e.kind, e.state) for e in cf.events] == [
+                (e.chain, e.address, e.kind, e.state) for e in cs.events
+            ]
+            for ef, es in zip(cf.events, cs.events, strict=True):
+                assert ef.time == pytest.approx(es.time, abs=1e-12)
+            if not stray:  # closed form throughout: exactly the hop-by-hop sum of _act_time
+                assert [e.time for e in cf.events] == [
+                    _act_time(cf.sent_at, int(e.kind == "run"), e.address, P) for e in cf.events
+                ]
+        assert rf.rejected is None and rf.dropped_bytes == 0
+        assert rf.finished_at == max((e.time for e in rf.events), default=None)
+        assert (rf.finished_at is None) == (rs.finished_at is None)
+        assert fast.last_report is rf and fast.reports[-1] is rf
+        assert fast.vest.now == framed.vest.now and fast._radio_free_at == framed._radio_free_at
+        assert fast.vest.snapshot() == framed.vest.snapshot() == slow.vest.snapshot()
+    assert fast.vest._line_busy == framed.vest._line_busy
+
+
+def test_transport_fast_path_refuses_what_encoding_refuses():
+    tr = VirtualTransport(VirtualVest({0: 4}), clock=lambda: 0.0)
+    tr.open()
+    with pytest.raises(ProtocolError, match=r"commands\[1\] must be a BleCommand"):
+        tr.send([BleCommand(0, 1, True, 3, 3), ChainCommand(1, False)])
+    assert not tr.vest.unit(0, 1).running  # nothing was delivered
+    r = tr.send(c for c in [BleCommand(0, 1, True, 3, 3)])  # any iterable, as encode_ble takes
+    assert len(r.commands) == 1 and tr.vest.unit(0, 1) == UnitState(True, 3, 3, False)
+    assert tr.send([]).commands == ()
+    tr.per_write = 0
+    with pytest.raises(ProtocolError, match="per_write"):
+        tr.send([BleCommand(0, 1, False)])
+
+
+@pytest.mark.parametrize(
+    "wire",
+    [
+        bytes([0x01, 0x42, 0x80 | (5 << 3) | 1]),  # the bytes say unit 2, duty 5, not the fields
+        bytes([0x01, 0x41]),  # a short slot: the write is rejected
+        bytes([0xFF, 0x41, 0x80]),  # a pad slot: skipped
+    ],
+)
+def test_transport_fast_path_goes_by_the_slot_bytes(wire):
+    odd = _trusted_ble(0, 1, True, 3, 3, wire)  # fields and bytes disagree (never built so)
+    fast = VirtualTransport(VirtualVest({0: 4}), clock=lambda: 0.0)
+    framed = VirtualTransport(_FramedVest({0: 4}), clock=lambda: 0.0)
+    for tr in (fast, framed):
+        tr.open()
+    cmds = [BleCommand(0, 3, True, 2, 2), odd]
+    assert fast.send(cmds) == framed.send(cmds)
+    assert fast.vest.snapshot() == framed.vest.snapshot()

@@ -236,6 +236,8 @@ class Vest:
         rank[keys] = np.arange(n)
         self._rank = rank
         self._ff_perm = np.asarray(keys, np.int64)  # all indices in farthest-first order
+        self._ff_list = list(keys)
+        self._rank_l = rank.tolist()
         self._stop_cmds = [BleCommand(a.chain, a.address, False) for a in acts]
         self._start_cmds: list[list[BleCommand | None]] = [
             [None] * ((MAX_DUTY + 1) * (MAX_FREQ + 1)) for _ in range(n)
@@ -245,6 +247,8 @@ class Vest:
 
         self._levels = np.zeros(n, np.int64)
         self._freqs = self.frequency.copy()
+        # the read-only array self._freqs was copied from (it equals it), or None
+        self._freqs_of: np.ndarray | None = self.frequency
         self._known = False
         self._opened = False
         self._closed = False
@@ -424,25 +428,40 @@ class Vest:
         with self._lock:
             if not self._opened or self._closed:
                 self.open()
-            new = self._parse_levels(levels)
+            new, new_l = self._parse_levels_list(levels)
             nf = self.frequency if freq is None else self._parse_freq(freq, "freq", self.frequency)
-            ff = self.order == "farthest-first"
             if self._known:
-                changed = (new != self._levels) | ((new > 0) & (nf != self._freqs))
-                if ff:
-                    perm = self._ff_perm
-                    idx = perm[changed[perm]]
+                if nf is self._freqs_of and not nf.flags.writeable:
+                    # the same read-only frequency array as the frame before: the
+                    # frequencies did not change, only the levels can have
+                    changed = new != self._levels
                 else:
-                    idx = np.flatnonzero(changed)
-                if idx.size == 0:
+                    changed = (new != self._levels) | ((new > 0) & (nf != self._freqs))
+                mask = changed.tobytes()  # one byte 0/1 per actuator
+                count = mask.count(1)
+                if count == 0:
                     return []
+                ff = self.order == "farthest-first"
+                if count > 4:  # many changes: numpy gives them in sending order
+                    perm = self._ff_perm
+                    ii = (perm[changed[perm]] if ff else np.flatnonzero(changed)).tolist()
+                else:  # the usual few: found in the mask, ordered by rank
+                    ii = []
+                    i = mask.find(1)
+                    while i >= 0:
+                        ii.append(i)
+                        i = mask.find(1, i + 1)
+                    if ff and count > 1:
+                        ii.sort(key=self._rank_l.__getitem__)
             else:
-                idx = self._ff_perm if ff else np.arange(self._n)
-            cmds = self._commands(idx, new, nf)
+                ii = self._ff_list if self.order == "farthest-first" else list(range(self._n))
+            cmds = self._commands_l(ii, new_l, nf.tolist())
             cmds = list(self._startup) + cmds if not self._known else cmds
             self._send(cmds)
             self._levels = new
-            self._freqs = nf.copy() if nf is self.frequency else nf
+            if nf is not self._freqs_of or nf.flags.writeable:
+                self._freqs = nf.copy() if nf is self.frequency else nf
+                self._freqs_of = nf if nf is self.frequency and not nf.flags.writeable else None
             self._known = True
             return cmds
 
@@ -515,7 +534,24 @@ class Vest:
             key = (lv << 3) | f
             c = starts[i][key]
             if c is None:
-                c = starts[i][key] = BleCommand(self._chain[i], self._address[i], True, lv, f)
+                c = starts[i][key] = _start_command(self._chain[i], self._address[i], lv, f)
+            out.append(c)
+        return out
+
+    def _commands_l(self, ii: list[int], levels: list[int], freqs: list[int]) -> list[BleCommand]:
+        """:meth:`_commands` for Python lists (indices in sending order, all levels, all freqs)."""
+        stops, starts = self._stop_cmds, self._start_cmds
+        out: list[BleCommand] = []
+        for i in ii:
+            lv = levels[i]
+            if lv == 0:
+                out.append(stops[i])
+                continue
+            f = freqs[i]
+            key = (lv << 3) | f
+            c = starts[i][key]
+            if c is None:
+                c = starts[i][key] = _start_command(self._chain[i], self._address[i], lv, f)
             out.append(c)
         return out
 
@@ -566,6 +602,15 @@ class Vest:
                 self.refresh()
             except Exception as err:  # keep trying; set() reports failures
                 self.last_error = err
+
+    def _parse_levels_list(self, levels: Any) -> tuple[np.ndarray, list[int]]:
+        """:meth:`_parse_levels` and the levels as a list of ints (one conversion, one range check)."""
+        if type(levels) is np.ndarray and levels.shape == (self._n,) and levels.dtype.kind in "iu":
+            vals = levels.tolist()
+            if vals and 0 <= min(vals) and max(vals) <= MAX_DUTY:
+                return levels.astype(np.int64, copy=True), vals
+        new = self._parse_levels(levels)
+        return new, new.tolist()
 
     def _parse_levels(self, levels: Any) -> np.ndarray:
         n = self._n
@@ -631,6 +676,18 @@ class Vest:
         if bad.size:
             raise LevelError(f"{name}[{int(bad[0])}] = {int(arr[bad[0]])} is out of range 0..{MAX_FREQ}")
         return arr.astype(np.int64, copy=True)
+
+
+_STARTS: dict[tuple[int, int, int, int], BleCommand] = {}
+
+
+def _start_command(chain: int, address: int, level: int, freq: int) -> BleCommand:
+    """``BleCommand(chain, address, True, level, freq)``, shared by every vest (commands are immutable)."""
+    key = (chain, address, level, freq)
+    c = _STARTS.get(key)
+    if c is None:
+        c = _STARTS[key] = BleCommand(chain, address, True, level, freq)
+    return c
 
 
 def _check_freq(f: Any, name: str) -> int:

@@ -24,7 +24,11 @@ through every hop (with fault injection: parity errors, lost bytes, or an
 arbitrary corrupting callable). When there are no faults and no unit of the
 chain is armed, a well-formed command's outcome is known in closed form (only
 its target unit acts, at a time given by its address), so the emulator uses
-that fast path; the tests check that both engines agree.
+that fast path; the tests check that both engines agree. The
+:class:`VirtualTransport` also skips the BLE bytes for valid
+:class:`~aerohaptix.protocol.BleCommand` objects: it hands their decoded slots
+to the emulator instead of encoding frames only to parse them again (same
+reports; the tests check this against the encoded route too).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ import numpy as np
 from aerohaptix.protocol import (
     BLE_PER_WRITE_DEFAULT,
     BLE_SLOT_SIZE,
+    BLE_SLOTS,
     BYTE_TIME_S,
     MAX_ADDRESS,
     MAX_CHAIN,
@@ -164,8 +169,13 @@ class EmulatorReport:
     @property
     def finished_at(self) -> float | None:
         """Time of the last unit event (``None`` if no unit acted)."""
-        times = [e.time for c in self.commands for e in c.events]
-        return max(times) if times else None
+        t = None
+        for c in self.commands:  # max() over the times, without building a list each frame
+            for e in c.events:
+                x = e.time
+                if t is None or x > t:
+                    t = x
+        return t
 
     def latencies(self) -> list[float | None]:
         """Per command: time from :attr:`t` until its target unit carried it out."""
@@ -354,8 +364,7 @@ class VirtualVest:
                 return EmulatorReport(
                     t, (), rejected=f"length {len(data)} is not a multiple of 3"
                 )
-            reports: list[CommandReport] = []
-            dropped = 0
+            items: list[tuple[int, BleCommand, bytes]] = []
             for i in range(0, len(data), BLE_SLOT_SIZE):
                 b1 = data[i]
                 if b1 == 0xFF:
@@ -368,10 +377,24 @@ class VirtualVest:
                 wire = bytes(((address << 1) | 1, 0x80 | (b3 & 0x7F))) if start else bytes(
                     (address << 1,)
                 )
-                rep, d = self._send_command(chain, cmd, wire, t)
-                reports.append(rep)
-                dropped += d
-            return EmulatorReport(t, tuple(reports), None, dropped)
+                items.append((chain, cmd, wire))
+            reports: list[CommandReport] = []
+            dropped = self._dispatch(items, t, reports)
+            return _emulator_report(t, tuple(reports), None, dropped)
+
+    def _receive_write(
+        self, items: Sequence[tuple[int, BleCommand, bytes]], t: float, reports: list[CommandReport]
+    ) -> int:
+        """One BLE write of already decoded slots (``(chain, command, chain bytes)``) at ``t``.
+
+        What :meth:`receive_ble` does after its decoding step (the reports are
+        appended to ``reports``; returns the bytes dropped): the
+        :class:`VirtualTransport` uses it for writes made of valid
+        :class:`BleCommand` objects, whose slots it decodes once and caches
+        (:func:`_decode_slot`) instead of encoding a frame only to parse it again.
+        """
+        with self._lock:
+            return self._dispatch(items, self._advance(t), reports)
 
     def receive_chain(
         self, chain: int, data: bytes | Sequence[int], t: float | None = None
@@ -406,41 +429,65 @@ class VirtualVest:
 
     # ------------------------------------------------------------------ engines
 
-    def _send_command(
-        self, chain: int, cmd: BleCommand, wire: bytes, t: float
-    ) -> tuple[CommandReport, int]:
-        ch = self._chains.get(chain)
-        if ch is None or self.byte_level or ch.armed_count or self.faults:
-            return self._send_bytes(chain, cmd, wire, t)
-        # Fast path: no faults, nobody armed, a well-formed command. Only the
-        # target unit acts; the address byte is whole at unit k after
-        # (k + 1) byte times plus k processing delays, and acted on after one
-        # more processing delay.
+    def _dispatch(
+        self, items: Iterable[tuple[int, BleCommand, bytes]], t: float, reports: list[CommandReport]
+    ) -> int:
+        """Queue each ``(chain, command, chain bytes)`` on its line at ``t``; append the reports.
+
+        Returns the bytes dropped. A command goes through the byte engine when
+        faults are on, ``byte_level`` is set, its chain has no units or a unit of
+        its chain is armed; otherwise its outcome is taken in closed form (fast
+        path): only the target unit acts, the address byte is whole at unit k
+        after (k + 1) byte times plus k processing delays and is acted on after
+        one more processing delay (the data byte one byte time later). The times
+        are summed hop by hop in the byte engine's order, so both give the same
+        floating-point values.
+        """
         B = BYTE_TIME_S
-        busy = self._line_busy.get(chain, 0.0)
-        s = t if t > busy else busy
-        self._line_busy[chain] = s + B * len(wire)
-        a = cmd.address
-        events: tuple[UnitEvent, ...] = ()
-        if a < ch.n:
-            t_addr = _act_time(s, 0, a, self.hop_processing_s)
-            if cmd.start:
-                armed_state = UnitState(ch.running[a], ch.duty[a], ch.freq[a], True)
-                ch.running[a] = True
-                ch.duty[a] = cmd.duty
-                ch.freq[a] = cmd.freq
-                t_data = _act_time(s, 1, a, self.hop_processing_s)
-                events = (
-                    UnitEvent(chain, a, t_addr, armed_state, "arm"),
-                    UnitEvent(chain, a, t_data, UnitState(True, cmd.duty, cmd.freq, False), "run"),
-                )
-            else:
-                ch.running[a] = False
-                ch.duty[a] = 0
-                events = (
-                    UnitEvent(chain, a, t_addr, UnitState(False, 0, ch.freq[a], False), "stop"),
-                )
-        return CommandReport(chain, cmd, wire, t, s, events), 0
+        B2 = B * 2
+        p = self.hop_processing_s
+        chains = self._chains
+        line_busy = self._line_busy
+        closed_form = not (self.byte_level or self.faults)
+        dropped = 0
+        for chain, cmd, wire in items:
+            ch = chains.get(chain)
+            if ch is None or not closed_form or ch.armed_count:
+                rep, d = self._send_bytes(chain, cmd, wire, t)
+                reports.append(rep)
+                dropped += d
+                closed_form = not (self.byte_level or self.faults)
+                continue
+            busy = line_busy.get(chain, 0.0)
+            s = t if t > busy else busy
+            line_busy[chain] = s + B * len(wire)
+            a = cmd.address
+            events: tuple[UnitEvent, ...] = ()
+            if a < ch.n:
+                ta = s + B + p  # _act_time(s, 0, a, p), unrolled
+                if cmd.start:
+                    td = s + B2 + p  # _act_time(s, 1, a, p)
+                    for _ in range(a):
+                        ta = ta + B + p
+                        td = td + B + p
+                    running, duty, freq = ch.running, ch.duty, ch.freq
+                    d, f = cmd.duty, cmd.freq
+                    armed_state = _STATES[(running[a] << 8) | 0x80 | (duty[a] << 3) | freq[a]]
+                    running[a] = True
+                    duty[a] = d
+                    freq[a] = f
+                    events = (
+                        _tuple_new(UnitEvent, (chain, a, ta, armed_state, "arm")),
+                        _tuple_new(UnitEvent, (chain, a, td, _STATES[0x100 | (d << 3) | f], "run")),
+                    )
+                else:
+                    for _ in range(a):
+                        ta = ta + B + p
+                    ch.running[a] = False
+                    ch.duty[a] = 0
+                    events = (_tuple_new(UnitEvent, (chain, a, ta, _STATES[ch.freq[a]], "stop")),)
+            reports.append(_command_report(chain, cmd, wire, t, s, events))
+        return dropped
 
     def _send_bytes(
         self,
@@ -525,12 +572,16 @@ class VirtualVest:
         return CommandReport(chain, cmd, wire, t, s, tuple(events)), dropped
 
 
+_RECEIVE_BLE = VirtualVest.receive_ble
+
+
 def _act_time(s: float, i: int, address: int, p: float) -> float:
     """When unit ``address`` acts on byte ``i`` of a group whose first byte starts at ``s``.
 
-    Summed hop by hop in the same order as the byte engine, so both give the
-    same floating-point value: whole at unit 0 after ``i + 1`` byte times, then
-    per hop one processing delay and one byte time.
+    Summed hop by hop in the same order as the byte engine: whole at unit 0
+    after ``i + 1`` byte times, then per hop one processing delay and one byte
+    time. The closed form in :meth:`VirtualVest._dispatch` unrolls this; the tests
+    check its times equal this function's exactly.
     """
     B = BYTE_TIME_S
     t = s + B * (i + 1) + p
@@ -538,6 +589,51 @@ def _act_time(s: float, i: int, address: int, p: float) -> float:
         t = t + B
         t = t + p
     return t
+
+
+_tuple_new = tuple.__new__
+
+# every UnitState, indexed by (running << 8) | (armed << 7) | (duty << 3) | freq: the
+# closed-form engine hands out these shared (immutable) values instead of new ones
+_STATES: tuple[UnitState, ...] = tuple(
+    UnitState(bool(k >> 8), (k >> 3) & 0x0F, k & 0x07, bool(k & 0x80)) for k in range(512)
+)
+
+_CR_SET = tuple(CommandReport.__dict__[f].__set__ for f in
+                ("chain", "command", "data", "received_at", "sent_at", "events"))
+_ER_SET = tuple(EmulatorReport.__dict__[f].__set__ for f in ("t", "commands", "rejected", "dropped_bytes"))
+
+
+def _command_report(
+    chain: int, command: BleCommand | ChainCommand | None, data: bytes, received_at: float,
+    sent_at: float, events: tuple[UnitEvent, ...],
+) -> CommandReport:
+    """``CommandReport(...)`` without the frozen dataclass's ``__init__`` (same fields, 3x faster)."""
+    r = _object_new(CommandReport)
+    s0, s1, s2, s3, s4, s5 = _CR_SET
+    s0(r, chain)
+    s1(r, command)
+    s2(r, data)
+    s3(r, received_at)
+    s4(r, sent_at)
+    s5(r, events)
+    return r
+
+
+def _emulator_report(
+    t: float, commands: tuple[CommandReport, ...], rejected: str | None, dropped_bytes: int
+) -> EmulatorReport:
+    """``EmulatorReport(...)`` without the frozen dataclass's ``__init__``."""
+    r = _object_new(EmulatorReport)
+    s0, s1, s2, s3 = _ER_SET
+    s0(r, t)
+    s1(r, commands)
+    s2(r, rejected)
+    s3(r, dropped_bytes)
+    return r
+
+
+_object_new = object.__new__
 
 
 def _startup_field(s: object, name: str) -> int:
@@ -555,6 +651,33 @@ def _ble_command(chain: int, address: int, start: bool, duty: int, freq: int) ->
     if cmd is None:
         cmd = _BLE_CACHE[key] = BleCommand(chain, address, start, duty, freq)
     return cmd
+
+
+_SLOTS: dict[bytes, tuple[int, BleCommand, bytes]] = {}
+_SLOTS_MAX = 1 << 16
+
+
+def _decode_slot(slot: bytes) -> tuple[int, BleCommand, bytes] | None:
+    """``(chain, command, chain bytes)`` of one 3-byte BLE slot, as :meth:`VirtualVest.receive_ble` reads it.
+
+    Cached by slot bytes (a :class:`BleCommand`'s ``wire``), so a command the
+    host sends again costs one dictionary look-up. ``None`` for anything but a
+    3-byte command slot (which only a tampered command could carry).
+    """
+    item = _SLOTS.get(slot)
+    if item is None:
+        if type(slot) is not bytes or len(slot) != BLE_SLOT_SIZE or slot[0] == 0xFF:
+            return None
+        b1, b2, b3 = slot
+        chain = (b1 >> 2) & 0x0F
+        address = b2 & 0x3F
+        start = bool(b1 & 1)
+        cmd = _ble_command(chain, address, start, (b3 >> 3) & 0x0F, b3 & 0x07)
+        wire = bytes(((address << 1) | 1, 0x80 | (b3 & 0x7F))) if start else bytes((address << 1,))
+        if len(_SLOTS) >= _SLOTS_MAX:
+            _SLOTS.clear()
+        item = _SLOTS[slot] = (chain, cmd, wire)
+    return item
 
 
 def _group_chain_bytes(raw: bytes) -> list[tuple[ChainCommand | None, bytes]]:
@@ -579,6 +702,26 @@ def _group_chain_bytes(raw: bytes) -> list[tuple[ChainCommand | None, bytes]]:
     return out
 
 
+def _decoded(commands: Sequence[BleCommand]) -> list[tuple[int, BleCommand, bytes]] | None:
+    """Each command's decoded slot, or ``None`` unless every one is a :class:`BleCommand`.
+
+    A ``BleCommand`` is range-checked when built, so its slot is a valid one;
+    anything else takes the encoding path, which reports it.
+    """
+    out = []
+    get = _SLOTS.get
+    for c in commands:
+        if type(c) is not BleCommand:
+            return None
+        item = get(c._ble_wire)
+        if item is None:
+            item = _decode_slot(c._ble_wire)
+            if item is None:
+                return None
+        out.append(item)
+    return out
+
+
 class VirtualTransport(Transport):
     """A transport that delivers to a :class:`VirtualVest` instead of hardware.
 
@@ -594,6 +737,11 @@ class VirtualTransport(Transport):
     made, by ``time.perf_counter``); pass a simulated clock for reproducible
     times. Every send returns its :class:`EmulatorReport`, also kept in
     :attr:`last_report` and the last ``history`` reports in :attr:`reports`.
+
+    Commands that are all :class:`BleCommand` objects, sent to a plain
+    :class:`VirtualVest`, skip the frame bytes (each slot is decoded once and
+    cached); the result is the same as through :func:`encode_ble` and
+    :meth:`VirtualVest.receive_ble`, which anything else goes through.
     """
 
     name = "virtual"
@@ -646,9 +794,34 @@ class VirtualTransport(Transport):
         """Deliver ``commands`` to the emulator; returns what each unit did and when."""
         if not self._open:
             raise TransportError(self.name, "not open")
+        if not isinstance(commands, list | tuple):
+            commands = list(commands)
         with self._lock:
             now = max(float(self.clock()), self.vest.now if self.mode == "chain" else 0.0)
-            if self.mode == "ble":
+            vest = self.vest
+            if (
+                self.mode == "ble"
+                and getattr(vest.receive_ble, "__func__", None) is _RECEIVE_BLE
+                and type(self.per_write) is int
+                and 1 <= self.per_write <= BLE_SLOTS
+                and (items := _decoded(commands)) is not None
+            ):
+                # valid commands to a plain VirtualVest: what encode_ble + receive_ble
+                # would do, without encoding frames only to decode them again
+                pw = self.per_write
+                interval, latency = self.ble_write_interval_s, self.ble_latency_s
+                out: list[CommandReport] = []
+                dropped = 0
+                for k in range(0, len(items), pw):
+                    free = self._radio_free_at
+                    w = free if free > now else now  # max(now, free)
+                    self._radio_free_at = w + interval
+                    arrival = w + latency
+                    vnow = vest.now
+                    arrival = vnow if vnow > arrival else arrival  # max(arrival, vest.now)
+                    dropped += vest._receive_write(items[k : k + pw], arrival, out)
+                report = _emulator_report(now, tuple(out), None, dropped)
+            elif self.mode == "ble":
                 reports = []
                 for frame in encode_ble(commands, self.per_write):
                     w = max(now, self._radio_free_at)
