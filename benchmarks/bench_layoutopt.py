@@ -44,7 +44,7 @@ def main() -> None:
           "| seconds | ratio vs MSE-only |")
     print("|---|---|---|")
     print(f"| fit, MSE only (baseline) | {base_s:.2f} | 1.00 |")
-    print(f"| fit, MSE + lambda TV (autograd) | {full_s:.2f} | {full_s / base_s:.2f} |")
+    print(f"| fit, MSE + lambda TV (Jacobian carried forward, autograd backward) | {full_s:.2f} | {full_s / base_s:.2f} |")
     print(f"| optimise 32 directions (predict, project, wire) | {opt_s:.3f} | "
           f"{opt_s / base_s:.3f} |")
     verdict = "PASS" if full_s < 30.0 else "FAIL"

@@ -133,3 +133,25 @@ def test_total_variation_is_the_jacobian_norm_wrt_theta_and_phi():
     each = [total_variation(m, [t], [p]) for t, p in zip(th, ph, strict=True)]
     assert np.allclose(each, fd, rtol=0.05, atol=1e-4)
     assert total_variation(m, th, ph) == pytest.approx(fd.mean(), rel=0.05)
+
+
+@pytest.mark.parametrize("encoding", ["sincos", "raw"])
+def test_training_jacobian_equals_autograd(encoding: str) -> None:
+    """The Jacobian carried forward in training equals reverse-mode autograd's."""
+    import torch
+
+    from aerohaptix.layoutopt.mapping import MappingConfig, _build, _encode, _forward_with_jacobian
+
+    torch.manual_seed(3)
+    net = _build(MappingConfig(encoding=encoding))
+    gen = torch.Generator().manual_seed(4)
+    th = (torch.rand(200, generator=gen) * 2.5).requires_grad_(True)
+    ph = ((torch.rand(200, generator=gen) * 2 - 1) * 3.14).requires_grad_(True)
+    y, jac = _forward_with_jacobian(net, th, ph, encoding)
+    y_ref = net(_encode(th, ph, encoding))
+    eye = torch.eye(3).unsqueeze(1).expand(3, len(th), 3)
+    gt, gp = torch.autograd.grad(y_ref, (th, ph), grad_outputs=eye, is_grads_batched=True)
+    assert torch.allclose(y, y_ref, atol=1e-6)
+    assert torch.allclose(jac[0], gt.T, atol=1e-5)
+    assert torch.allclose(jac[1], gp.T, atol=1e-5)
+    assert float(jac.detach().abs().max()) > 1e-3  # a real, non-zero Jacobian was compared

@@ -6,9 +6,10 @@ study's trials (perceived direction -> actuator position) with
     loss = mean_i ||f(theta_i, phi_i) - p_i||^2 + lambda * mean_i |grad f(theta_i, phi_i)|
 
 where ``|grad f|`` is the Frobenius norm of the 3 x 2 Jacobian with respect to
-(theta, phi), taken by reverse-mode automatic differentiation (one batched
-``torch.autograd.grad(..., create_graph=True, is_grads_batched=True)``), i.e. total
-variation. Positions are standardised (minus their mean, divided by one common scale)
+(theta, phi), i.e. total variation. In training the Jacobian is carried forward
+with the batch (forward-mode by hand, :func:`_forward_with_jacobian`) and the loss is
+differentiated by autograd; :func:`total_variation` computes the same quantity by
+reverse-mode ``torch.autograd.grad`` and a test checks the two agree. Positions are standardised (minus their mean, divided by one common scale)
 before the loss; the paper's sums are means here (the scale goes into lambda).
 
 ``aggregate="means"`` (default, a deviation) trains on one row per actuator (mean
@@ -137,6 +138,37 @@ def _encode(theta: Any, phi: Any, encoding: str) -> Any:
     if encoding == "sincos":
         return torch.stack([theta - math.pi / 2, torch.sin(phi), torch.cos(phi)], dim=1)
     return torch.stack([theta - math.pi / 2, phi], dim=1)
+
+
+def _forward_with_jacobian(net: Any, theta: Any, phi: Any, encoding: str) -> tuple[Any, Any]:
+    """f and its Jacobian wrt (theta, phi) in one pass: (B, 3) and (2, B, 3).
+
+    Forward-mode by hand: the two tangent directions ride along with the batch
+    through every Linear (one matmul on 3B rows) and every ReLU (the same mask), so
+    training needs no double backward. Equal to autograd's Jacobian wherever no
+    pre-activation is exactly 0 (a ReLU kink, measure zero).
+    """
+    import torch
+
+    x = _encode(theta, phi, encoding)
+    zeros, ones = torch.zeros_like(theta), torch.ones_like(theta)
+    if encoding == "sincos":
+        t_theta = torch.stack([ones, zeros, zeros], dim=1)
+        t_phi = torch.stack([zeros, torch.cos(phi), -torch.sin(phi)], dim=1)
+    else:
+        t_theta = torch.stack([ones, zeros], dim=1)
+        t_phi = torch.stack([zeros, ones], dim=1)
+    h = x
+    tangents = torch.stack([t_theta, t_phi])  # (2, B, n_in)
+    for layer in net:
+        if isinstance(layer, torch.nn.Linear):
+            h = torch.addmm(layer.bias, h, layer.weight.T)
+            tangents = tangents @ layer.weight.T
+        else:  # ReLU: the primal's mask gates the tangents too
+            mask = (h > 0).to(h.dtype)
+            h = h * mask
+            tangents = tangents * mask
+    return h, tangents
 
 
 @dataclass
@@ -314,27 +346,23 @@ def fit_mapping(
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
             net = _build(cfg)
-        th = torch.tensor(df["theta"].to_numpy(np.float32), requires_grad=True)
-        ph = torch.tensor(df["phi"].to_numpy(np.float32), requires_grad=True)
+        th = torch.tensor(df["theta"].to_numpy(np.float32))
+        ph = torch.tensor(df["phi"].to_numpy(np.float32))
         y_true = torch.from_numpy(target.astype(np.float32))
-        eye = torch.eye(3).unsqueeze(1).expand(3, len(df), 3)
         opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs,
                                                            eta_min=cfg.lr * 0.05)
         history: list[dict[str, float]] = []
         for epoch in range(1, cfg.epochs + 1):
             opt.zero_grad(set_to_none=True)
-            y = net(_encode(th, ph, cfg.encoding))
-            mse = torch.mean(torch.sum((y - y_true) ** 2, dim=1))
             if cfg.lam > 0:
-                # the 3 x 2 Jacobian rows in one batched reverse pass (vmap over outputs)
-                gt, gp = torch.autograd.grad(y, (th, ph), grad_outputs=eye, create_graph=True,
-                                             is_grads_batched=True)
-                tv = torch.mean(torch.sqrt(torch.sum(gt**2 + gp**2, dim=0) + 1e-12))
-                loss = mse + cfg.lam * tv
+                y, jac = _forward_with_jacobian(net, th, ph, cfg.encoding)
+                tv = torch.mean(torch.sqrt(torch.sum(jac**2, dim=(0, 2)) + 1e-12))
             else:
+                y = net(_encode(th, ph, cfg.encoding))
                 tv = torch.zeros(())
-                loss = mse
+            mse = torch.mean(torch.sum((y - y_true) ** 2, dim=1))
+            loss = mse + cfg.lam * tv if cfg.lam > 0 else mse
             loss.backward()
             opt.step()
             sched.step()
