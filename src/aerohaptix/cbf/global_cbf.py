@@ -103,51 +103,19 @@ def _try_active(
     every row (and bound) holds.
     """
     k = rows.shape[0]
-    rl = a[rows].tolist()
+    if not 1 <= k <= 3:
+        return None
     cl = c[rows].tolist()
     if min(cl) == -math.inf:  # a masked (out-of-range) row cannot be active
         return None
-    if k == 1:
-        ((ax, ay, az),) = rl
-        nn = ax * ax + ay * ay + az * az
-        if not nn > 1e-300:
-            return None
-        lam0 = cl[0] / nn
-        if lam0 < -_DUAL_TOL:
-            return None
-        du = np.array([lam0 * ax, lam0 * ay, lam0 * az])
-    elif k == 2:
-        (ax, ay, az), (cx, cy, cz) = rl
-        g00 = ax * ax + ay * ay + az * az
-        g11 = cx * cx + cy * cy + cz * cz
-        g01 = ax * cx + ay * cy + az * cz
-        det = g00 * g11 - g01 * g01
-        if not det > 1e-12 * g00 * g11:
-            return None
-        r0, r1 = cl
-        l0 = (g11 * r0 - g01 * r1) / det
-        l1 = (g00 * r1 - g01 * r0) / det
-        if l0 < -_DUAL_TOL or l1 < -_DUAL_TOL:
-            return None
-        du = np.array([l0 * ax + l1 * cx, l0 * ay + l1 * cy, l0 * az + l1 * cz])
-    elif k == 3:
-        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = rl
-        # Columns of A_W^-1 are (b x c, c x a, a x b) / det.
-        p0 = (by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx)
-        p1 = (cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax)
-        p2 = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
-        det = ax * p0[0] + ay * p0[1] + az * p0[2]
-        scale = math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz) * (cx * cx + cy * cy + cz * cz))
-        if not abs(det) > 1e-9 * scale:
-            return None
-        c0, c1, c2 = cl
-        d = [(c0 * p0[i] + c1 * p1[i] + c2 * p2[i]) / det for i in range(3)]
-        lams = [(p[0] * d[0] + p[1] * d[1] + p[2] * d[2]) / det for p in (p0, p1, p2)]
-        if min(lams) < -_DUAL_TOL * (1.0 + max(abs(x) for x in lams)):
-            return None
-        du = np.array(d)
-    else:
+    sol = _eq_solve(a, c, rows)
+    if sol is None:
         return None
+    d, lams = sol
+    # one or two rows: absolute dual tolerance; three: relative to the largest multiplier
+    if (min(lams) < -_DUAL_TOL) if k < 3 else _duals_bad(lams):
+        return None
+    du = np.array(d)
     if not (a @ du - c).min() >= -_FEAS_TOL * (1.0 + max(abs(x) for x in cl)):
         return None
     if dlohi is not None and (np.any(du < dlohi[0] - _FEAS_TOL) or np.any(du > dlohi[1] + _FEAS_TOL)):
@@ -158,7 +126,9 @@ def _try_active(
 _SEARCH_STEPS = 8
 
 
-def _eq_solve(a: np.ndarray, c: np.ndarray, rows: list[int]) -> tuple[list[float], list[float]] | None:
+def _eq_solve(
+    a: np.ndarray, c: np.ndarray, rows: list[int] | np.ndarray
+) -> tuple[list[float], list[float]] | None:
     """``(du, lam)`` with the 1 to 3 ``rows`` active as equalities (Python floats); None if singular."""
     k = len(rows)
     rl = a[rows].tolist()
