@@ -129,6 +129,15 @@ def _transport(
     raise ValueError(f"unknown transport {kind!r}; known: {', '.join(_TRANSPORTS)}")
 
 
+def _open_target(
+    layout: str, kind: str, **options: Any
+) -> tuple[Layout, _SimClock, Transport]:
+    """The layout, a simulated clock (used by the virtual vest) and the transport."""
+    lay = _layout(layout)
+    clock = _SimClock()
+    return lay, clock, _transport(kind, lay, clock=clock, **options)
+
+
 def _ms(s: float | None) -> str:
     return "-" if s is None else f"{s * 1e3:.3f}"
 
@@ -191,16 +200,8 @@ def test(
 
         from aerohaptix.vest.vest import Vest
 
-        lay = _layout(layout)
-        clock = _SimClock()
-        tr = _transport(
-            transport,
-            lay,
-            port=port,
-            name=name,
-            clock=clock,
-            serial_mode=serial_mode,
-            chain=chain,
+        lay, clock, tr = _open_target(
+            layout, transport, port=port, name=name, serial_mode=serial_mode, chain=chain,
             address=address,
         )
         virtual = transport == "virtual"
@@ -272,16 +273,8 @@ def set_levels(
         from aerohaptix.vest.vest import Vest
 
         values = parse_assignments(list(assignments or []))
-        lay = _layout(layout)
-        clock = _SimClock()
-        tr = _transport(
-            transport,
-            lay,
-            port=port,
-            name=name,
-            clock=clock,
-            serial_mode=serial_mode,
-            chain=chain,
+        lay, clock, tr = _open_target(
+            layout, transport, port=port, name=name, serial_mode=serial_mode, chain=chain,
             address=address,
         )
         virtual = transport == "virtual"
