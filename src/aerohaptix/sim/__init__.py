@@ -13,8 +13,7 @@ and the metrics.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from aerohaptix._lazy import lazy_exports
 
 # Public names load on first use (PEP 562), so `aerohaptix sim ...` and
 # `aerohaptix demo` start quickly: numpy, pandas and scipy load when needed.
@@ -27,20 +26,7 @@ _EXPORTS = {
     "trial": ("CONDITIONS", "STAGES", "TrialResult", "run_trial"),
     "world": ("Camera", "CameraParams", "Collider", "Vehicle", "VehicleParams", "scene_to_cbf"),
 }
-_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'aerohaptix.sim' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"aerohaptix.sim.{mod}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 
 __all__ = [

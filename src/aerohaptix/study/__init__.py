@@ -13,8 +13,7 @@ See docs/study.md.  Simulated operators are a model, not people.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from aerohaptix._lazy import lazy_exports
 
 _EXPORTS = {
     "design": ("CONDITIONS", "DIRECTIONS", "DesignError", "ParticipantPlan", "Step", "StudyPlan",
@@ -28,20 +27,7 @@ _EXPORTS = {
     "simulate": ("TRIAL_COLUMNS", "TrialsError", "load_trials", "save_trials", "simulate_study"),
     "report": ("objective_figure", "summary_html", "summary_markdown", "write_report"),
 }
-_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 
-def __getattr__(name: str) -> Any:
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'aerohaptix.study' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"aerohaptix.study.{mod}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
-
-__all__ = sorted(_WHERE)
+__all__ = sorted(name for names in _EXPORTS.values() for name in names)

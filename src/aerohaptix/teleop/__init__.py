@@ -16,8 +16,7 @@ starts quickly; pygame and the AirSim client load only when a device needs them.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from aerohaptix._lazy import lazy_exports
 
 _EXPORTS = {
     "inputs": ("GamepadInput", "InputCommand", "InputDevice", "InputError", "ScriptedInput", "XboxAxes"),
@@ -26,20 +25,7 @@ _EXPORTS = {
     "airsim": ("AirSimError", "AirSimWorld"),
     "falcon": ("FalconClient", "FalconError", "FalconInput"),
 }
-_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 
-def __getattr__(name: str) -> Any:
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'aerohaptix.teleop' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"aerohaptix.teleop.{mod}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
-
-__all__ = sorted(_WHERE)
+__all__ = sorted(name for names in _EXPORTS.values() for name in names)
