@@ -269,18 +269,21 @@ class Layout:
         index: dict[int, int] = {}
         places: dict[tuple[int, int], str] = {}
         counts: dict[int, int] = {}
-        for i, c in enumerate(boot):
-            p = f"startup[{i}]"
-            if c.chain >= profile.max_chains:
+
+        def claim(p: str, chain: int, address: int) -> None:
+            """Check the unit at ``p`` against the firmware and the units before it."""
+            if chain >= profile.max_chains:
                 raise LayoutError(f"must be < {profile.max_chains} for firmware {firmware}",
-                                  source=src, field=f"{p}.chain", value=c.chain)
-            key = (c.chain, c.address)
-            if key in places:
-                raise LayoutError(f"chain {c.chain} address {c.address} is already used by "
-                                  f"{places[key]}", source=src, field=f"{p}.address",
-                                  value=c.address)
-            places[key] = p
-            counts[c.chain] = counts.get(c.chain, 0) + 1
+                                  source=src, field=f"{p}.chain", value=chain)
+            if (chain, address) in places:
+                raise LayoutError(f"chain {chain} address {address} is already used by "
+                                  f"{places[chain, address]}", source=src,
+                                  field=f"{p}.address", value=address)
+            places[chain, address] = p
+            counts[chain] = counts.get(chain, 0) + 1
+
+        for i, c in enumerate(boot):
+            claim(f"startup[{i}]", c.chain, c.address)
         for i, a in enumerate(acts):
             p = f"actuators[{i}]"
             if a.id in index:
@@ -296,16 +299,7 @@ class Layout:
                         f"does not match chain {a.chain} address {a.address} under "
                         f"per_chain = {per_chain} (expected id {a.chain * per_chain + a.address})",
                         source=src, field=f"{p}.id", value=a.id)
-            if a.chain >= profile.max_chains:
-                raise LayoutError(f"must be < {profile.max_chains} for firmware {firmware}",
-                                  source=src, field=f"{p}.chain", value=a.chain)
-            key = (a.chain, a.address)
-            if key in places:
-                raise LayoutError(f"chain {a.chain} address {a.address} is already used by "
-                                  f"{places[key]}", source=src, field=f"{p}.address",
-                                  value=a.address)
-            places[key] = p
-            counts[a.chain] = counts.get(a.chain, 0) + 1
+            claim(p, a.chain, a.address)
             if counts[a.chain] > profile.max_units_per_chain:
                 raise LayoutError(
                     f"chain {a.chain} carries more than {profile.max_units_per_chain} units "
