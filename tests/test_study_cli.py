@@ -107,3 +107,12 @@ def test_write_report(tmp_path):
     ph = pd.read_csv(written["posthoc"], keep_default_na=False)
     assert {"dv", "family", "p_bonf"} <= set(ph.columns)
     assert summary_markdown(analyze_trials(df)).startswith("# Objective")
+
+
+def test_the_summary_names_participants_left_out():
+    df = _trials()
+    assert "Left out" not in summary_markdown(analyze_trials(df))
+    first = df["participant"].iloc[0]
+    df.loc[df.index[0], "distance_m"] = np.nan
+    md = summary_markdown(analyze_trials(df))
+    assert f"Left out (a missing cell): participant {first}." in md

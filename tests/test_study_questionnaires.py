@@ -124,6 +124,8 @@ def test_friedman_and_wilcoxon_of_the_items():
     assert "Wilcoxon" in res["raw_tlx"].text()
     ns = [r for r in res.values() if r.friedman.p >= 0.05]
     assert all(r.posthoc.empty for r in ns)
+    with pytest.raises(QuestionnaireError, match="adjust.*'holm'"):  # refused even with nothing significant
+        analyze_questionnaires(d, adjust="holm", alpha=0.0)
 
 
 def test_situational_awareness_anova_over_haptic_conditions():

@@ -165,6 +165,7 @@ def test_participant_with_a_missing_cell_is_left_out():
     df.loc[(df.participant == 3) & (df.condition == "VSC") & (df.direction == "right"), "y"] = np.nan
     res = rm_anova(df, "y")
     assert res.n == 7 and list(res.dropped) == [3]
+    assert "(n = 7; left out for a missing cell: participant 3)" in analyze_trials(df, ["y"])["y"].text()
     full = rm_anova(df[df.participant != 3], "y")
     assert res.effect("condition").F == pytest.approx(full.effect("condition").F)
 
@@ -179,6 +180,10 @@ def test_bad_input_names_the_column():
         rm_anova(df, "y", correction="hf")
     with pytest.raises(ValueError):
         rm_anova(df.assign(y="x"), "y")
+    inf = df.copy()
+    inf.loc[5, "y"] = np.inf
+    with pytest.raises(StatsError, match=r"value inf is not finite for participant=1, condition='FSC', direction='upward'"):
+        rm_anova(inf, "y")
 
 
 def _ratings(n=12, seed=0):
@@ -203,17 +208,55 @@ def test_friedman_matches_scipy_and_kendalls_w():
         friedman(df[df.condition != "VSC"], "value")
 
 
+def _hand_friedman(wide):
+    """Friedman's chi-squared with SPSS's tie correction, by hand."""
+    n, k = wide.shape
+    ranks = np.apply_along_axis(st.rankdata, 1, wide)
+    r = ranks.sum(axis=0)
+    chi = 12.0 / (n * k * (k + 1)) * (r ** 2).sum() - 3 * n * (k + 1)
+    ties = sum((c ** 3 - c).sum() for c in (np.unique(row, return_counts=True)[1] for row in wide))
+    return chi / (1 - ties / (n * (k ** 3 - k)))
+
+
+def test_friedman_matches_a_hand_computation_with_ties():
+    df = _ratings(n=11, seed=5)
+    wide = df.pivot(index="participant", columns="condition", values="value")[CONDS].to_numpy(float)
+    res = friedman(df, "value")
+    chi = _hand_friedman(wide)
+    assert res.chi2 == pytest.approx(chi, rel=1e-12)
+    assert res.p == pytest.approx(st.chi2.sf(chi, 2), rel=1e-12)
+
+
+def _hand_wilcoxon(x, y):
+    """SPSS's Wilcoxon: zeros dropped, average ranks, tie-corrected variance, no continuity correction."""
+    d = np.asarray(x, float) - np.asarray(y, float)
+    d = d[d != 0]
+    n = len(d)
+    rk = st.rankdata(np.abs(d))
+    t_plus = rk[d > 0].sum()
+    _, counts = np.unique(np.abs(d), return_counts=True)
+    var = n * (n + 1) * (2 * n + 1) / 24 - (counts ** 3 - counts).sum() / 48
+    z = (t_plus - n * (n + 1) / 4) / np.sqrt(var)
+    return n, min(t_plus, n * (n + 1) / 2 - t_plus), abs(z), 2 * st.norm.sf(abs(z))
+
+
 def test_wilcoxon_is_asymptotic_like_spss():
     df = _ratings(n=10, seed=2)
+    df.loc[(df.participant == 0) & (df.condition == "VSC"), "value"] = float(
+        df.loc[(df.participant == 0) & (df.condition == "NA"), "value"].iloc[0])  # a zero difference
     ph = wilcoxon_pairwise(df, "value")
     wide = df.pivot(index="participant", columns="condition", values="value")
+    checked = 0
     for _, r in ph.iterrows():
         x, y = wide[r["a"]], wide[r["b"]]
         if (x != y).sum() == 0:
             continue
-        ref = st.wilcoxon(x, y, method="asymptotic")
-        assert r["p_unc"] == pytest.approx(ref.pvalue)
-        assert r["p_adj"] == pytest.approx(min(1.0, 3 * ref.pvalue))
+        n, w, z, p = _hand_wilcoxon(x, y)
+        assert r["n"] == n and r["W"] == pytest.approx(w) and abs(r["z"]) == pytest.approx(z, rel=1e-12)
+        assert r["p_unc"] == pytest.approx(p, rel=1e-12)
+        assert r["p_adj"] == pytest.approx(min(1.0, 3 * p), rel=1e-12)
+        checked += 1
+    assert checked == 3
     none = wilcoxon_pairwise(df, "value", adjust="none")
     assert (none["p_adj"] == none["p_unc"]).all()
     with pytest.raises(StatsError, match="adjust"):

@@ -227,3 +227,83 @@ def test_a_signal_during_the_stops_waits_until_they_are_out():
             loop.run(max_frames=60)
         assert (vest.levels == 0).all()  # the vest stop ran after the signal came in
     assert not force.sent[-1].any()
+
+
+class _ForceFails(_Force):
+    """A force device whose link drops at the n-th force (then takes the zero again)."""
+
+    def __init__(self, at: int):
+        super().__init__()
+        self.at = at
+
+    def set_force(self, f):
+        if len(self.sent) == self.at - 1 and np.asarray(f).any():
+            self.sent.append(None)
+            raise OSError("falcon link dropped")
+        super().set_force(f)
+
+
+def test_a_frame_cut_short_after_its_command_is_still_logged(tmp_path):
+    path = tmp_path / "flight.parquet"
+    force = _ForceFails(at=30)
+    loop = TeleopLoop(SimWorld(_box_scene()), ScriptedInput.constant(4.0), force_device=force, condition="FSA",
+                      log=path, realtime=False)
+    with pytest.raises(OSError, match="dropped"):
+        loop.run(10.0)
+    assert not force.sent[-1].any()  # the zero went out after the failure
+    log = pd.read_parquet(path)
+    assert len(log) == 30  # 29 whole frames and the one whose command went out
+    last = log.iloc[-1]
+    assert bool(last["incomplete"]) and last["stage"] == "feedback" and "dropped" in last["error"]
+    assert last["frame"] == 29 and np.isfinite(last["cmd_vx"]) and last["cmd_vx"] > 0
+    assert log["incomplete"].iloc[:-1].isna().all()
+
+
+def test_the_log_survives_a_failed_parquet_write_and_a_missing_folder_is_refused(tmp_path, monkeypatch):
+    with pytest.raises(TeleopError, match="nope"):
+        TeleopLoop(SimWorld(_box_scene()), ScriptedInput.constant(4.0), condition="NA", log=tmp_path / "nope" / "a.pq")
+
+    def _broken(self, *a, **k):
+        raise OSError("disk says no")
+
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", _broken)
+    path = tmp_path / "flight.parquet"
+    loop = TeleopLoop(SimWorld(_box_scene()), ScriptedInput.constant(4.0), condition="NA", log=path, realtime=False)
+    with pytest.raises(RuntimeError, match="disk says no.*flight.parquet.csv"):
+        loop.run(max_frames=12)
+    assert len(pd.read_csv(tmp_path / "flight.parquet.csv")) == 12
+
+
+def test_an_endless_duration_with_a_frame_limit():
+    loop = TeleopLoop(SimWorld(_box_scene()), ScriptedInput.constant(4.0), condition="NA", realtime=False)
+    assert loop.run(math.inf, max_frames=7).frames == 7
+
+
+def test_a_nan_from_the_input_or_the_world_stops_the_flight_instead_of_flying_on_it():
+    from aerohaptix.teleop.inputs import InputCommand, InputError
+
+    class _NanInput:
+        def read(self, t):
+            return InputCommand(np.array([np.nan, 0.0, 0.0]) if t > 0.1 else np.array([2.0, 0.0, 0.0]))
+
+    world = SimWorld(_box_scene())
+    with pytest.raises(InputError, match=r"v_cmd.*nan.*frame 6"):
+        TeleopLoop(world, _NanInput(), condition="NA", realtime=False).run(max_frames=50)
+    assert np.isfinite(world.get_state()[0]).all()
+
+    class _NanWorld(SimWorld):
+        def get_state(self):
+            q, v, yaw = super().get_state()
+            return q, v * np.nan, yaw
+
+    with pytest.raises(TeleopError, match=r"get_state\(\) gave a bad state at frame 0"):
+        TeleopLoop(_NanWorld(_box_scene()), ScriptedInput.constant(2.0), condition="NA", realtime=False).run(
+            max_frames=5)
+
+
+def test_a_second_run_logs_only_its_own_flight(tmp_path):
+    path = tmp_path / "f.csv"
+    loop = TeleopLoop(SimWorld(_box_scene()), ScriptedInput.constant(2.0), condition="NA", log=path, realtime=False)
+    loop.run(max_frames=5)
+    res = loop.run(max_frames=3)
+    assert len(res.log) == 3 and list(pd.read_csv(path)["frame"]) == [0, 1, 2]

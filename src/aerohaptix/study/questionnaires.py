@@ -233,6 +233,8 @@ def analyze_questionnaires(
     """
     from aerohaptix.study.stats import friedman, wilcoxon_pairwise
 
+    if adjust not in ("bonferroni", "none"):  # checked here too: the post-hoc tests may never run
+        raise QuestionnaireError(f"adjust: expected 'bonferroni' or 'none', got {adjust!r}")
     out: dict[str, ItemAnalysis] = {}
     tables = []
     tlx = responses[responses["item"].str.startswith("tlx_")]

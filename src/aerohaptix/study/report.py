@@ -181,6 +181,13 @@ def _ph_rows(an: MetricAnalysis) -> list[list[str]]:
              f"{r['p_unc']:.4f}", f"{r['p_bonf']:.4f}", r["stars"]] for _, r in an.posthoc.iterrows()]
 
 
+def _dropped(an: MetricAnalysis) -> list[str]:
+    """A line naming the participants left out (a missing cell), so the n is never silently smaller."""
+    if not an.anova.dropped:
+        return []
+    return [f"Left out (a missing cell): {an.anova.subject} " + ", ".join(map(str, an.anova.dropped)) + ".", ""]
+
+
 def summary_markdown(analyses: dict[str, MetricAnalysis], *, notes: Sequence[str] = ()) -> str:
     """The ANOVA and post-hoc tables of each metric as markdown."""
 
@@ -190,7 +197,7 @@ def summary_markdown(analyses: dict[str, MetricAnalysis], *, notes: Sequence[str
     out = ["# Objective measures: two-way repeated-measures ANOVA", ""]
     out += [f"- {n}" for n in notes] + ([""] if notes else [])
     for m, an in analyses.items():
-        out += [f"## {OBJECTIVE_METRICS.get(m, m)} (n = {an.anova.n})", ""]
+        out += [f"## {OBJECTIVE_METRICS.get(m, m)} (n = {an.anova.n})", ""] + _dropped(an)
         out += table(_ANOVA_HEAD, _anova_rows(an)) + [""]
         if len(an.posthoc):
             out += ["Post-hoc (paired t, Bonferroni per family, as SPSS):", ""]
@@ -218,6 +225,7 @@ def summary_html(analyses: dict[str, MetricAnalysis], *, figure: str | None = No
         parts.append(f"<img src='{html.escape(figure)}' style='max-width:100%'>")
     for m, an in analyses.items():
         parts.append(f"<h2>{html.escape(OBJECTIVE_METRICS.get(m, m))} (n = {an.anova.n})</h2>")
+        parts += [f"<p>{html.escape(t)}</p>" for t in _dropped(an)[:1]]
         parts.append(table(_ANOVA_HEAD, _anova_rows(an)))
         if len(an.posthoc):
             parts.append(table(_PH_HEAD, _ph_rows(an)))

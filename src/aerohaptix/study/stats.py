@@ -53,7 +53,7 @@ __all__ = [
 OBJECTIVE_METRICS: dict[str, str] = {
     "distance_m": "Distance travelled (m)",
     "collision_events": "Number of collisions",
-    "input_disagreement": "Input disagreement (m/s)",
+    "input_disagreement": "Input disagreement (m/s^2)",
 }
 
 
@@ -110,6 +110,11 @@ def _levels(data: pd.DataFrame, col: str, order: Sequence[str] | None = None) ->
     return present
 
 
+def _py(x: Any) -> Any:
+    """A numpy scalar as the plain Python value (for messages: ``2``, not ``np.int64(2)``)."""
+    return x.item() if isinstance(x, np.generic) else x
+
+
 def _complete(data: pd.DataFrame, dv: str, within: Sequence[str], subject: str) -> tuple[pd.DataFrame, list[Any]]:
     """Check the columns, one value per subject and cell; drop subjects with a missing cell (listwise, as SPSS)."""
     for col in (dv, subject, *within):
@@ -120,11 +125,16 @@ def _complete(data: pd.DataFrame, dv: str, within: Sequence[str], subject: str) 
         d[dv] = pd.to_numeric(d[dv])
     except (TypeError, ValueError):
         raise StatsError(f"column {dv!r}: expected numbers") from None
+    bad = d[np.isinf(d[dv].to_numpy(float))]
+    if len(bad):
+        row = bad.iloc[0]
+        raise StatsError(f"column {dv!r}: value {_py(row[dv])!r} is not finite for {subject}={_py(row[subject])!r}, "
+                         + ", ".join(f"{w}={_py(row[w])!r}" for w in within))
     dup = d.duplicated([subject, *within])
     if dup.any():
         row = d[dup].iloc[0]
-        raise StatsError(f"column {dv!r}: more than one value for {subject}={row[subject]!r}, "
-                         + ", ".join(f"{w}={row[w]!r}" for w in within))
+        raise StatsError(f"column {dv!r}: more than one value for {subject}={_py(row[subject])!r}, "
+                         + ", ".join(f"{w}={_py(row[w])!r}" for w in within))
     n_cells = int(np.prod([d[w].nunique() for w in within]))
     d = d.dropna(subset=[dv])
     counts = d.groupby(subject, sort=False)[dv].count()
@@ -399,7 +409,9 @@ class MetricAnalysis:
 
     def text(self, label: str | None = None) -> str:
         """A paragraph in the paper's style."""
-        lines = [f"{label or self.dv} (n = {self.anova.n}):"]
+        left = (f"; left out for a missing cell: {self.anova.subject} {', '.join(map(str, self.anova.dropped))}"
+                if self.anova.dropped else "")
+        lines = [f"{label or self.dv} (n = {self.anova.n}{left}):"]
         for e in self.anova.effects:
             lines.append(f"  {e.source}: {e.text()}" + (" (Greenhouse-Geisser)" if e.corrected else ""))
         sig = self.posthoc[self.posthoc["p_bonf"] < 0.05] if len(self.posthoc) else self.posthoc

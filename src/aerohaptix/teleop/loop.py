@@ -288,6 +288,8 @@ class TeleopLoop:
         self.stop_buttons = frozenset(stop_buttons)
         self.stop_at_goal = bool(stop_at_goal)
         self.log_path = Path(log) if log is not None else None
+        if self.log_path is not None and not self.log_path.parent.is_dir():
+            raise TeleopError(f"log: the folder {str(self.log_path.parent)!r} does not exist (log={str(log)!r})")
         self._clock = clock
         self._sleep = sleep
         if renderer is None:
@@ -334,6 +336,28 @@ class TeleopLoop:
             errors.append(err)
         return errors
 
+    def _keep_partial(self, err: BaseException) -> None:
+        """Log the frame that ``err`` cut short (``incomplete``, the ``stage`` it stopped in, ``error``).
+
+        A frame whose command went out is worth keeping: the UAV moved on it and it
+        may have hit something (its contacts are collected here).
+        """
+        row = dict(getattr(self, "_partial", {}))
+        if not row:
+            return
+        self._partial.clear()
+        row["incomplete"] = True
+        row["error"] = f"{type(err).__name__}: {err}"
+        if row.get("stage") not in ("state", "cbf", "command"):  # the command went out
+            try:
+                hits = self.world.collisions()
+            except Exception:  # noqa: BLE001 - the stops come first
+                hits = []
+            hit = hits[0] if hits else None
+            row.update({"collided": hit is not None, "collision_object": hit.index if hit else -1,
+                        "collision_name": hit.name if hit else ""})
+        self.frame_log.append(row)
+
     # -- run -----------------------------------------------------------------------------------
 
     def run(self, duration: float | None = None, *, max_frames: int | None = None) -> TeleopResult:
@@ -348,7 +372,7 @@ class TeleopLoop:
         if max_frames is not None and max_frames < 1:
             raise TeleopError(f"max_frames: expected >= 1, got {max_frames!r}")
         n_limit = math.inf if max_frames is None else int(max_frames)
-        if duration is not None:
+        if duration is not None and math.isfinite(float(duration)):
             n_limit = min(n_limit, int(math.ceil(float(duration) * self.frame_rate - 1e-9)))
         main = threading.current_thread() is threading.main_thread()
         if self.vest is not None and not getattr(self.vest, "is_open", True):
@@ -364,13 +388,17 @@ class TeleopLoop:
         self._overruns = 0
         self._frames = 0
         failure: BaseException | None = None
+        cut: BaseException | None = None
         deferred: list[int] = []
+        self._partial: dict[str, Any] = {}
+        self.frame_log = FrameLog()  # a second run() logs its own flight, not both
         try:
             reason = self._frames_loop(n_limit, duration)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as err:
             reason = "interrupted"
+            cut = err
         except BaseException as err:
-            failure = err
+            failure = cut = err
             raise
         finally:
             if main:  # a second Ctrl-C or SIGTERM must not cut the stops short: hold them until done
@@ -378,12 +406,19 @@ class TeleopLoop:
                     old = signal.signal(sig, lambda signum, frame: deferred.append(signum))
                     prev.setdefault(sig, old)
             errors = self._safe_stop()
+            if cut is not None:  # after the stops: the frame it cut short, if it got past the input
+                self._keep_partial(cut)
             written = None
             if self.log_path is not None:
                 try:
                     written = self.frame_log.write(self.log_path)
                 except Exception as err:  # noqa: BLE001 - keep the first failure
                     errors.append(err)
+                    if self.log_path.suffix.lower() != ".csv":  # keep the frames: CSV beside it
+                        try:
+                            written = self.frame_log.write(self.log_path.with_name(self.log_path.name + ".csv"))
+                        except Exception:  # noqa: BLE001, S110 - the first error is the one reported
+                            pass
             if failure is not None:
                 for err in errors:
                     failure.add_note(f"during the stops: {type(err).__name__}: {err}")
@@ -396,7 +431,9 @@ class TeleopLoop:
             if reason != "interrupted":
                 raise KeyboardInterrupt
         if errors:
-            raise RuntimeError(f"flight ended ({reason}) but a stop failed: {errors[0]}") from errors[0]
+            saved = f"; the log was written to {written}" if written is not None else ""
+            raise RuntimeError(f"flight ended ({reason}) but a stop or the log failed: "
+                               f"{type(errors[0]).__name__}: {errors[0]}{saved}") from errors[0]
         return TeleopResult(
             frames=self._frames, stop_reason=reason, log=self.frame_log.frame(),
             wall_seconds=time.perf_counter() - wall0, overruns=self._overruns, log_path=written,
@@ -415,6 +452,7 @@ class TeleopLoop:
         levels_now: np.ndarray | None = None
         if self.vest is not None:
             levels_now = np.zeros(len(self.vest.layout), dtype=np.int64)
+        partial = self._partial
         t_start = self._clock()
         next_due = t_start
         i = 0
@@ -422,18 +460,27 @@ class TeleopLoop:
             if i >= n_limit:
                 return "frames" if duration is None else "duration"
             t = (self._clock() - t_start) if self.realtime else i * dt
+            partial.clear()
             t0 = pc()
             cmd: InputCommand = inputs.read(t)
             t1 = pc()
+            partial.update(frame=i, t=t, t_ns=time.time_ns(), stage="state", buttons=",".join(sorted(cmd.buttons)))
             q, v, yaw = world.get_state()
             q = np.asarray(q, dtype=float)
             v = np.asarray(v, dtype=float)
             yaw = float(yaw)
+            if q.shape != (3,) or v.shape != (3,) or not (np.isfinite(q).all() and np.isfinite(v).all()
+                                                          and math.isfinite(yaw)):
+                raise TeleopError(f"world: get_state() gave a bad state at frame {i}: q={q!r}, v={v!r}, yaw={yaw!r}")
             t2 = pc()
+            partial.update(stage="cbf", qx=q[0], qy=q[1], qz=q[2], vx=v[0], vy=v[1], vz=v[2], yaw=yaw)
             c, s = math.cos(yaw), math.sin(yaw)
             vc = np.asarray(cmd.v_cmd, dtype=float)
-            if vc.shape != (3,):
-                raise InputError(f"input: v_cmd: expected 3 numbers, got {cmd.v_cmd!r}")
+            if vc.shape != (3,) or not np.isfinite(vc).all():
+                raise InputError(f"input: v_cmd: expected 3 finite numbers, got {cmd.v_cmd!r} (frame {i})")
+            if not (math.isfinite(float(cmd.yaw_rate)) and math.isfinite(float(cmd.yaw_input))):
+                raise InputError(f"input: yaw_rate, yaw_input: expected finite numbers, got "
+                                 f"{cmd.yaw_rate!r}, {cmd.yaw_input!r} (frame {i})")
             u_ref = np.array([c * vc[0] - s * vc[1], s * vc[0] + c * vc[1], vc[2]]) - v
             state = State(q, v, yaw)
             nvib = 0
@@ -451,8 +498,11 @@ class TeleopLoop:
             else:
                 v_c = v + (u_safe if self.assist else u_ref)
             yaw_rate = 0.0 if (self.lock_yaw or idle) else float(cmd.yaw_rate)
+            partial.update(stage="command", cmd_vx=float(v_c[0]), cmd_vy=float(v_c[1]), cmd_vz=float(v_c[2]),
+                           cmd_yaw_rate=yaw_rate)
             world.command_velocity(v_c, yaw_rate, dt)
             t4 = pc()
+            partial["stage"] = "feedback"
             ncmd = 0
             force = np.zeros(3)
             if self.feedback == "vibration" and levels is not None:
@@ -465,6 +515,7 @@ class TeleopLoop:
                 force = force_feedback(u_safe, u_ref, yaw, gain=pre.force_gain, axes="paper", limit=pre.force_limit)
                 self.force_device.set_force(force)
             t5 = pc()
+            partial.update(stage="log", force_x=float(force[0]), force_y=float(force[1]), force_z=float(force[2]))
             hits = world.collisions()
             hit = hits[0] if hits else None
             du = np.asarray(u_safe) - u_ref
@@ -500,6 +551,7 @@ class TeleopLoop:
                 row[f"cost_{name}_ns"] = b - a
             row["overrun"] = False  # set below, once the wait is known (the row is appended by reference)
             log.append(row)
+            partial.clear()
             i += 1
             self._frames = i
             if self.stop_buttons & cmd.buttons:
