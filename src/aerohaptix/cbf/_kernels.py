@@ -455,68 +455,16 @@ def _py_try_active(a, c, rows, k, has_b, dlo, dhi, du):  # type: ignore[no-untyp
     cmax = 0.0
     for j in range(k):
         cmax = max(cmax, abs(c[rows[j]]))
-    if k == 1:
-        r = rows[0]
-        ax, ay, az = a[r, 0], a[r, 1], a[r, 2]
-        nn = ax * ax + ay * ay + az * az
-        if not nn > 1e-300:
-            return False
-        lam0 = c[r] / nn
-        if lam0 < -1e-12:
-            return False
-        du[0] = lam0 * ax
-        du[1] = lam0 * ay
-        du[2] = lam0 * az
-    elif k == 2:
-        r0i, r1i = rows[0], rows[1]
-        ax, ay, az = a[r0i, 0], a[r0i, 1], a[r0i, 2]
-        cx, cy, cz = a[r1i, 0], a[r1i, 1], a[r1i, 2]
-        g00 = ax * ax + ay * ay + az * az
-        g11 = cx * cx + cy * cy + cz * cz
-        g01 = ax * cx + ay * cy + az * cz
-        det = g00 * g11 - g01 * g01
-        if not det > 1e-12 * g00 * g11:
-            return False
-        r0 = c[r0i]
-        r1 = c[r1i]
-        l0 = (g11 * r0 - g01 * r1) / det
-        l1 = (g00 * r1 - g01 * r0) / det
-        if l0 < -1e-12 or l1 < -1e-12:
-            return False
-        du[0] = l0 * ax + l1 * cx
-        du[1] = l0 * ay + l1 * cy
-        du[2] = l0 * az + l1 * cz
-    else:
-        ra, rb, rc = rows[0], rows[1], rows[2]
-        ax, ay, az = a[ra, 0], a[ra, 1], a[ra, 2]
-        bx, by, bz = a[rb, 0], a[rb, 1], a[rb, 2]
-        cx, cy, cz = a[rc, 0], a[rc, 1], a[rc, 2]
-        p00 = by * cz - bz * cy
-        p01 = bz * cx - bx * cz
-        p02 = bx * cy - by * cx
-        p10 = cy * az - cz * ay
-        p11 = cz * ax - cx * az
-        p12 = cx * ay - cy * ax
-        p20 = ay * bz - az * by
-        p21 = az * bx - ax * bz
-        p22 = ax * by - ay * bx
-        det = ax * p00 + ay * p01 + az * p02
-        scale = math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz) * (cx * cx + cy * cy + cz * cz))
-        if not abs(det) > 1e-9 * scale:
-            return False
-        c0, c1, c2 = c[ra], c[rb], c[rc]
-        x0 = (c0 * p00 + c1 * p10 + c2 * p20) / det
-        x1 = (c0 * p01 + c1 * p11 + c2 * p21) / det
-        x2 = (c0 * p02 + c1 * p12 + c2 * p22) / det
-        m0 = (p00 * x0 + p01 * x1 + p02 * x2) / det
-        m1 = (p10 * x0 + p11 * x1 + p12 * x2) / det
-        m2 = (p20 * x0 + p21 * x1 + p22 * x2) / det
-        big = max(abs(m0), max(abs(m1), abs(m2)))
-        if min(m0, min(m1, m2)) < -1e-12 * (1.0 + big):
-            return False
-        du[0] = x0
-        du[1] = x1
-        du[2] = x2
+    lams = np.empty(3)
+    if not _eq_solve(a, c, rows, k, du, lams):
+        return False
+    # one or two rows: absolute dual tolerance; three: relative to the largest multiplier
+    if k < 3:
+        for j in range(k):
+            if lams[j] < -1e-12:
+                return False
+    elif _duals_bad(lams, 3):
+        return False
     worst = np.inf
     for i in range(a.shape[0]):
         worst = min(worst, (a[i, 0] * du[0] + a[i, 1] * du[1] + a[i, 2] * du[2]) - c[i])
