@@ -331,6 +331,16 @@ class PointingHub:
         return self._closed.is_set()
 
 
+def _check_listen(what: str, host: str, port: int, allow_remote: bool) -> None:
+    """Refuse a non-loopback host unless allowed, and a port outside 0..65535."""
+    if not _is_loopback(host) and not allow_remote:
+        raise PointingError(
+            f"{what}: host {host!r} is not loopback; pass allow_remote=True to expose it"
+        )
+    if not 0 <= port <= 65535:
+        raise PointingError(f"{what}: port must be 0..65535, got {port!r}")
+
+
 def _is_loopback(host: str) -> bool:
     if host == "localhost":
         return True
@@ -361,12 +371,7 @@ class PointingServer:
 
     def __init__(self, hub: PointingHub, host: str = "127.0.0.1", port: int = DEFAULT_HTTP_PORT,
                  *, allow_remote: bool = False) -> None:
-        if not _is_loopback(host) and not allow_remote:
-            raise PointingError(
-                f"pointing server: host {host!r} is not loopback; pass allow_remote=True to expose it"
-            )
-        if not 0 <= port <= 65535:
-            raise PointingError(f"pointing server: port must be 0..65535, got {port!r}")
+        _check_listen("pointing server", host, port, allow_remote)
         self.hub = hub
         self.host = host
         self._requested_port = port
@@ -487,12 +492,7 @@ class UdpPointer:
 
     def __init__(self, hub: PointingHub, host: str = "127.0.0.1", port: int = DEFAULT_UDP_PORT,
                  *, allow_remote: bool = False) -> None:
-        if not _is_loopback(host) and not allow_remote:
-            raise PointingError(
-                f"udp pointer: host {host!r} is not loopback; pass allow_remote=True to expose it"
-            )
-        if not 0 <= port <= 65535:
-            raise PointingError(f"udp pointer: port must be 0..65535, got {port!r}")
+        _check_listen("udp pointer", host, port, allow_remote)
         self.hub = hub
         self.host = host
         self.port = port
