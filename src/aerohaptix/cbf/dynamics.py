@@ -59,6 +59,27 @@ class State:
         object.__setattr__(self, "yaw", yaw)
 
 
+_new_object = object.__new__
+_set_slot = object.__setattr__
+
+
+def _trusted_state(q: np.ndarray, v: np.ndarray, yaw: float) -> State:
+    """A :class:`State` without re-validating: for a caller that has checked every value itself.
+
+    ``q`` and ``v`` must be read-only float64 3-vectors and every component of
+    ``q``, ``v`` within :data:`MAX_MAGNITUDE`, ``yaw`` a finite float: what
+    ``State.__post_init__`` would check.  The frame step (:mod:`aerohaptix.loop.step`)
+    checks them once per frame on the plain floats it logs, so the frame does not
+    pay the constructor's checks and copies a second time (about 3 us of a
+    30-100 us frame).
+    """
+    s = _new_object(State)
+    _set_slot(s, "q", q)
+    _set_slot(s, "v", v)
+    _set_slot(s, "yaw", yaw)
+    return s
+
+
 def as_state(state: Any) -> State:
     """A :class:`State` from a State, a ``(q, v)`` / ``(q, v, yaw)`` tuple or a mapping."""
     if isinstance(state, State):

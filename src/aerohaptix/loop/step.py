@@ -20,9 +20,10 @@ authors' loop ran it:
 6. **log**: one row of the flight log (:mod:`aerohaptix.loop.log`), then the
    observers (a live view, LSL outlets) get a :class:`FrameSnapshot`.
 
-The frame's body is built once per flight as a closure over its objects, so a
-frame costs what the inline loop of the first simulator did (benchmarks/bench_sim.py
-compares the two in one run).
+The frame's body is built once per flight as a closure over its objects, and the
+state is checked once (stage 1) and handed to the CBF without a second check, so a
+frame costs no more than the inline loop of the first simulator did
+(benchmarks/bench_sim.py compares the two in one run).
 """
 
 from __future__ import annotations
@@ -210,7 +211,9 @@ class FrameStep:
     # ------------------------------------------------------------------ the frame
 
     def _build(self) -> Callable[[int, float], Any]:
-        from aerohaptix.cbf import State, force_feedback
+        from aerohaptix.cbf import force_feedback
+        from aerohaptix.cbf.barriers import MAX_MAGNITUDE
+        from aerohaptix.cbf.dynamics import _trusted_state as trusted_state
 
         world, op, buf = self.world, self.operator, self.buf
         cond = self.condition
@@ -230,6 +233,10 @@ class FrameStep:
         yaw_free, yaw_k, yaw_db, idle_speed = self.yaw_free, self.yaw_rate, self.yaw_deadband, self.idle_speed
         visible_of = getattr(world, "visible", None)
         get_state, command = world.state, world.command
+        # a world may hand the step its state as plain lists (the simulator: no arrays to unpack)
+        reader = getattr(world, "_state_reader", None)
+        state_lists = reader() if callable(reader) else None
+        max_mag = MAX_MAGNITUDE
         observers = self.observers
         cond_name = cond.name
         scene = self.scene
@@ -269,13 +276,28 @@ class FrameStep:
             t0 = pc()
             w_ns = wall() if wall is not None else 0
             try:
-                ws = get_state()
-                q, v, yaw = ws.q, ws.v, ws.yaw
-                qv0, qv1, qv2 = q.tolist()
-                vv0, vv1, vv2 = v.tolist()
-                if not (qv0 - qv0 == 0.0 and qv1 - qv1 == 0.0 and qv2 - qv2 == 0.0 and vv0 - vv0 == 0.0
-                        and vv1 - vv1 == 0.0 and vv2 - vv2 == 0.0 and yaw - yaw == 0.0):
-                    raise LoopError("world", (q, v, yaw), f"state() gave a bad state at frame {i}")
+                if state_lists is not None:
+                    ql, vl, yaw = state_lists()
+                    qv0, qv1, qv2 = ql
+                    vv0, vv1, vv2 = vl
+                else:
+                    ws = get_state()
+                    yaw = ws.yaw
+                    qv0, qv1, qv2 = ws.q.tolist()
+                    vv0, vv1, vv2 = ws.v.tolist()
+                # the state is checked here once, as State() would (finite, within MAX_MAGNITUDE;
+                # abs(nan) <= M is False), then handed to the CBF without a second check
+                if not (abs(qv0) <= max_mag and abs(qv1) <= max_mag and abs(qv2) <= max_mag
+                        and abs(vv0) <= max_mag and abs(vv1) <= max_mag and abs(vv2) <= max_mag
+                        and yaw - yaw == 0.0):
+                    raise LoopError("world", ((qv0, qv1, qv2), (vv0, vv1, vv2), yaw),
+                                    f"state() gave a bad state at frame {i} (expected finite values, "
+                                    f"positions and velocities within +-{max_mag:g})")
+                yaw = float(yaw)
+                q = arr((qv0, qv1, qv2))
+                v = arr((vv0, vv1, vv2))
+                q.setflags(write=False)  # one copy shared by the operator, the CBF and the observers
+                v.setflags(write=False)
                 visible = visible_of(q, yaw) if visible_of is not None else None
                 t1 = pc()
                 stage = 1
@@ -312,8 +334,8 @@ class FrameStep:
                     raise LoopError("operator", (c0, c1, c2, yin), f"v_cmd and yaw_input must be finite (frame {i})")
                 c_y, s_y = cos(yaw), sin(yaw)
                 r0, r1, r2 = c_y * c0 - s_y * c1 - vv0, s_y * c0 + c_y * c1 - vv1, c2 - vv2
-                u_ref = arr([r0, r1, r2])
-                state = State(q, v, yaw)
+                u_ref = arr((r0, r1, r2))
+                state = trusted_state(q, v, yaw)
                 obstacles = world.obstacles
                 nvib = 0
                 if render is not None:
@@ -401,7 +423,8 @@ class FrameStep:
                     carry["prev_obj"], carry["prev_hit_t"] = hit.index, t
                 else:
                     buf.I[i] = (0, -1, nvis, known, nvib, ncmd, 0, 0, idle)
-                buf.wall_ns[i] = w_ns
+                if w_ns:
+                    buf.wall_ns[i] = w_ns
                 t6 = pc()
                 buf.stage[i] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
                 buf.n = i + 1

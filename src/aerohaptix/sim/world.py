@@ -654,11 +654,25 @@ class SimWorld:
 
     def state(self) -> Any:
         """``WorldState(t, q, v, yaw)`` of the vehicle now."""
+        q, v, yaw = self._state_lists()
+        return _WorldState(self.t, np.array(q), np.array(v), yaw)
+
+    def _state_lists(self) -> tuple[list[float], list[float], float]:
+        """:meth:`state` as the vehicle's own ``q`` and ``v`` lists and ``yaw``, for the frame step.
+
+        The same reading (``frame_t`` and ``terminated`` updated alike) without the
+        state object and its two arrays, which the step would only unpack again: the
+        step reads the lists at once, before the next :meth:`command` moves them.
+        """
         veh = self.vehicle
         q = veh.q
         self.frame_t = self.t
         self._terminated = q[self._axis] * self._sign > self._goal
-        return _WorldState(self.t, np.array(q), np.array(veh.v), veh.yaw)
+        return q, veh.v, veh.yaw
+
+    def _state_reader(self) -> Any:
+        """:meth:`_state_lists` for the frame step, or ``None`` when a subclass changed :meth:`state`."""
+        return self._state_lists if type(self).state is SimWorld.state else None
 
     def command(self, v_world: Any, yaw_rate: float, dt: float) -> tuple:
         """Fly one frame; the deepest contact of the frame, if any (walls first in the collider's numbering)."""
