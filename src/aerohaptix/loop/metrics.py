@@ -107,11 +107,14 @@ def _inside_all(q: np.ndarray, barrier: Any) -> np.ndarray | None:
 
     Only the sign of h is needed: an axis-aligned superellipsoid (power or p-norm
     form) has h < 0 exactly where sum_k |w_k|^n < 1, a cylinder where
-    rho^2m + |w_axis|^p < 1, with w = (q - c) / a; planes are left out.
+    rho^2m + |w_axis|^p < 1, with w = (q - c) / a; planes are left out.  Both need
+    |w_k| < 1 on every axis, so the powers are taken only for the (position,
+    obstacle) pairs inside that box: a flight spends few frames near an obstacle.
     """
     from aerohaptix.cbf.barriers import Cylinders, Planes, Superellipsoids, _Packed
 
     out = np.zeros(len(q), dtype=bool)
+    qt = np.ascontiguousarray(q.T)
     for part in getattr(barrier, "_parts", ()):
         if isinstance(part, Planes):
             continue
@@ -123,19 +126,27 @@ def _inside_all(q: np.ndarray, barrier: Any) -> np.ndarray | None:
             else:
                 return None
             if len(c):
-                w = np.abs((q[:, None, :] - c[None, :, :]) * inv[None, :, :])
-                out |= (np.power(w, n[None, :, :]).sum(axis=2) < 1.0).any(axis=1)
+                # |w| as (axis, obstacle, position): the long axis innermost, where numpy is fast
+                w = np.abs(qt[:, None, :] - c.T[:, :, None]) * inv.T[:, :, None]
+                row, pos = np.nonzero((w < 1.0).all(axis=0))
+                if len(pos):
+                    hit = np.power(w[:, row, pos].T, n[row]).sum(axis=1) < 1.0
+                    out[pos[hit]] = True
         elif isinstance(part, Cylinders):
             if len(part):
-                d = q[:, None, :] - part.centers[None, :, :]
                 if part._rot is not None:  # into each cylinder's own frame (its axis third)
-                    d = np.einsum("mij,nmi->nmj", part._rot, d)
-                w = d * part._inv_a[None, :, :]
-                rho2 = w[:, :, 0] ** 2 + w[:, :, 1] ** 2
-                mh = part._mh[None, :]
-                r_m1 = np.where(mh >= 2.0, np.power(rho2, np.maximum(mh - 1.0, 0.0)), 1.0)
-                h = r_m1 * rho2 + np.power(np.abs(w[:, :, 2]), part._p[None, :]) - 1.0
-                out |= (h < 0.0).any(axis=1)
+                    d = np.einsum("mij,nmi->nmj", part._rot, q[:, None, :] - part.centers[None, :, :])
+                    w = (d * part._inv_a[None, :, :]).transpose(2, 1, 0)
+                else:
+                    w = (qt[:, None, :] - part.centers.T[:, :, None]) * part._inv_a.T[:, :, None]
+                row, pos = np.nonzero((np.abs(w) < 1.0).all(axis=0))
+                if len(pos):
+                    wk = w[:, row, pos].T
+                    rho2 = wk[:, 0] ** 2 + wk[:, 1] ** 2
+                    mh = part._mh[row]
+                    r_m1 = np.where(mh >= 2.0, np.power(rho2, np.maximum(mh - 1.0, 0.0)), 1.0)
+                    h = r_m1 * rho2 + np.power(np.abs(wk[:, 2]), part._p[row]) - 1.0
+                    out[pos[h < 0.0]] = True
         else:
             return None
     return out
