@@ -11,6 +11,7 @@ with the flight's settings, scene and layout in the file's key-value metadata
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -43,7 +44,12 @@ _I = ("collided", "collision_object", "visible_obstacles", "known_obstacles", "v
 
 
 def _categorical(codes: np.ndarray, labels: list[str]) -> Any:
-    """``pd.Categorical([labels[c] for c in codes])`` (same sorted categories), without a Python loop per frame."""
+    """``pd.Categorical([labels[c] for c in codes])`` (same sorted categories), without a Python loop per frame.
+
+    The categories are built as a plain object index and the codes are not
+    re-validated (they index ``labels`` by construction): pandas' inference on
+    both costs more than the rest of the column.
+    """
     import pandas as pd
 
     used = np.unique(codes).tolist()
@@ -53,7 +59,40 @@ def _categorical(codes: np.ndarray, labels: list[str]) -> Any:
     remap = np.zeros(max(len(labels), 1), dtype=np.int64)
     for c, x in zip(used, strs, strict=True):
         remap[c] = pos[x]
-    return pd.Categorical.from_codes(remap[codes], categories=cats)
+    return pd.Categorical.from_codes(remap[codes], dtype=_category_dtype(tuple(cats)), validate=False)
+
+
+@functools.lru_cache(maxsize=256)
+def _category_dtype(cats: tuple[str, ...]) -> Any:
+    """The (immutable) categorical dtype of ``cats``: one per set of names, not one per log."""
+    import pandas as pd
+
+    return pd.CategoricalDtype(pd.Index(list(cats), dtype=object))
+
+
+def _codes(values: list[Any]) -> tuple[np.ndarray, list[Any]]:
+    """Each value's index in the list of distinct values (in first-seen order), and that list."""
+    index: dict[Any, int] = {}
+    codes = np.array([index.setdefault(x, len(index)) for x in values], dtype=np.int64)
+    return codes, list(index)
+
+
+def _fill_forward(changes: list[tuple[int, np.ndarray]], n: int, width: int) -> np.ndarray:
+    """Per-frame rows from ``(frame, row)`` changes as a (width, n) int8 array (0 before the first).
+
+    A row holds from its frame to the next change; of two changes in one frame the
+    later holds.  Column-major (one contiguous array per actuator), as the
+    DataFrame stores its columns.
+    """
+    out = np.zeros((width, n), dtype=np.int8)
+    if not changes or not width or not n:
+        return out
+    starts = np.fromiter((c[0] for c in changes), dtype=np.int64, count=len(changes))
+    rows = np.array([c[1] for c in changes], dtype=np.int8).reshape(len(changes), width)
+    idx = np.searchsorted(starts, np.arange(n), side="right") - 1
+    first = int(np.searchsorted(idx, 0))  # idx is sorted: frames before the first change stay 0
+    out[:, first:] = rows[idx[first:]].T
+    return out
 
 
 class _LogBuffer:
@@ -99,6 +138,22 @@ class _LogBuffer:
             setattr(self, name, new)
         self.cap = cap
 
+    def _along(self, scene: Any) -> np.ndarray:
+        """Metres along the scene's tunnel per frame (NaN without a scene)."""
+        if scene is None:
+            return np.full(self.n, np.nan)
+        return self.F[: self.n, 1 + scene.tunnel.axis] * scene.tunnel.sign
+
+    def metrics(self, *, scene: Any, barrier: Any = None, goal: float = math.inf) -> dict[str, Any]:
+        """:func:`~aerohaptix.loop.metrics.compute_metrics` of the log, from these columns (no DataFrame)."""
+        from aerohaptix.loop.metrics import metrics_from_arrays
+
+        n = self.n
+        Fs, Is = self.F[:n], self.I[:n]
+        return metrics_from_arrays(Fs[:, 0], Fs[:, 1:4], self._along(scene), Fs[:, 8:11], Fs[:, 11],
+                                   Is[:, 0].astype(bool), Is[:, 1], Fs[:, 12:15], Fs[:, 15:18],
+                                   goal=goal, barrier=barrier)
+
     def to_frame(
         self,
         *,
@@ -111,93 +166,90 @@ class _LogBuffer:
 
         n = self.n
         sl = slice(0, n)
-        Fs, Is = self.F[sl], self.I[sl]
+        # one contiguous array per column (a copy: the log does not change when the flight goes on)
+        Ft = np.ascontiguousarray(self.F[sl].T)
+        It = np.ascontiguousarray(self.I[sl].T)
         n_act = self.n_act
-        st_index: dict[Any, int] = {}
-        st_codes = np.array([st_index.setdefault(x, len(st_index)) for x in self.status[:n]], dtype=np.int64)
-        obj = Is[:, 1]
-        yaw_l = Fs[:, 7]
-        if scene is not None:
-            axis, sign = scene.tunnel.axis, scene.tunnel.sign
-            along = Fs[:, 1 + axis] * sign
-        else:
-            along = np.full(n, np.nan)
-        names = collider_names
-        if names is None:  # live worlds name their objects per contact
-            names = ()
+        st_codes, st_seen = _codes(self.status[:n])
+        obj = It[1]
+        yaw_l = Ft[7]
+        along = self._along(scene)
+        names = collider_names or ()  # live worlds may not name their objects
         cols: dict[str, Any] = {
             "frame": np.arange(n),
-            "t": Fs[:, 0],
-            "t_ns": np.round(Fs[:, 0] * 1e9).astype(np.int64),
-            "qx": Fs[:, 1], "qy": Fs[:, 2], "qz": Fs[:, 3],
-            "vx": Fs[:, 4], "vy": Fs[:, 5], "vz": Fs[:, 6],
+            "t": Ft[0],
+            "t_ns": np.round(Ft[0] * 1e9).astype(np.int64),
+            "qx": Ft[1], "qy": Ft[2], "qz": Ft[3],
+            "vx": Ft[4], "vy": Ft[5], "vz": Ft[6],
             "yaw": yaw_l,
             "quat_w": np.cos(yaw_l / 2), "quat_x": np.zeros(n), "quat_y": np.zeros(n),
             "quat_z": np.sin(yaw_l / 2),
             "along": along,
-            "collided": Is[:, 0].astype(bool),
+            "collided": It[0].astype(bool),
             "collision_object": obj,
+            "collision_name": _categorical(obj + 1 if names else np.zeros(n, dtype=np.int64), ["", *names]),
         }
-        if names:
-            cols["collision_name"] = _categorical(obj + 1, ["", *names])
-        else:
-            cols["collision_name"] = pd.Categorical([""] * n)
+        cpos = np.ascontiguousarray(self.cpos[sl].T)
         cols.update({
-            "collision_x": self.cpos[sl, 0], "collision_y": self.cpos[sl, 1], "collision_z": self.cpos[sl, 2],
-            "vcmd_x": Fs[:, 8], "vcmd_y": Fs[:, 9], "vcmd_z": Fs[:, 10],
-            "yaw_input": Fs[:, 11],
-            "u_ref_x": Fs[:, 12], "u_ref_y": Fs[:, 13], "u_ref_z": Fs[:, 14],
-            "u_safe_x": Fs[:, 15], "u_safe_y": Fs[:, 16], "u_safe_z": Fs[:, 17],
-            "solver_status": _categorical(st_codes, [str(getattr(x, "value", x)) for x in st_index]),
+            "collision_x": cpos[0], "collision_y": cpos[1], "collision_z": cpos[2],
+            "vcmd_x": Ft[8], "vcmd_y": Ft[9], "vcmd_z": Ft[10],
+            "yaw_input": Ft[11],
+            "u_ref_x": Ft[12], "u_ref_y": Ft[13], "u_ref_z": Ft[14],
+            "u_safe_x": Ft[15], "u_safe_y": Ft[16], "u_safe_z": Ft[17],
+            "solver_status": _categorical(st_codes, [str(getattr(x, "value", x)) for x in st_seen]),
         })
-        du = Fs[:, 15:18] - Fs[:, 12:15]
+        du = Ft[15:18] - Ft[12:15]
         c_y, s_y = np.cos(yaw_l), np.sin(yaw_l)
-        cols["input_diff_x"] = c_y * du[:, 0] + s_y * du[:, 1]
-        cols["input_diff_y"] = -s_y * du[:, 0] + c_y * du[:, 1]
-        cols["input_diff_z"] = du[:, 2]
-        cols["input_disagreement"] = np.linalg.norm(du, axis=1)
-        cols["visible_obstacles"] = Is[:, 2].astype(np.int16)
-        cols["known_obstacles"] = Is[:, 3].astype(np.int16)
-        cols["vibrating_obstacles"] = Is[:, 4].astype(np.int16)
-        cols["force_x"] = Fs[:, 18]
-        cols["force_y"] = Fs[:, 19]
-        cols["force_z"] = Fs[:, 20]
-        cols["vest_commands"] = Is[:, 5].astype(np.int16)
-        cols["vest_wire_latency_s"] = Fs[:, 21]
-        cols["cmd_vx"] = Fs[:, 22]
-        cols["cmd_vy"] = Fs[:, 23]
-        cols["cmd_vz"] = Fs[:, 24]
-        cols["cmd_yaw_rate"] = Fs[:, 25]
-        b_index: dict[frozenset[str], int] = {}
-        b_codes = np.array([b_index.setdefault(b, len(b_index)) for b in self.buttons[:n]], dtype=np.int64)
-        cols["buttons"] = _categorical(b_codes, [",".join(sorted(b)) for b in b_index])
-        cols["idle"] = Is[:, 8].astype(bool)
-        cols["overrun"] = Is[:, 6].astype(bool)
-        cols["incomplete"] = Is[:, 7].astype(bool)
-        err = np.full(n, "", dtype=object)
-        stage = np.full(n, "", dtype=object)
+        cols["input_diff_x"] = c_y * du[0] + s_y * du[1]
+        cols["input_diff_y"] = -s_y * du[0] + c_y * du[1]
+        cols["input_diff_z"] = du[2]
+        cols["input_disagreement"] = np.sqrt(du[0] * du[0] + du[1] * du[1] + du[2] * du[2])
+        small = It[2:6].astype(np.int16)
+        cols["visible_obstacles"] = small[0]
+        cols["known_obstacles"] = small[1]
+        cols["vibrating_obstacles"] = small[2]
+        cols["force_x"] = Ft[18]
+        cols["force_y"] = Ft[19]
+        cols["force_z"] = Ft[20]
+        cols["vest_commands"] = small[3]
+        cols["vest_wire_latency_s"] = Ft[21]
+        cols["cmd_vx"] = Ft[22]
+        cols["cmd_vy"] = Ft[23]
+        cols["cmd_vz"] = Ft[24]
+        cols["cmd_yaw_rate"] = Ft[25]
+        b_codes, b_seen = _codes(self.buttons[:n])
+        cols["buttons"] = _categorical(b_codes, [",".join(sorted(b)) for b in b_seen])
+        flags = It[6:9].astype(bool)
+        cols["idle"] = flags[2]
+        cols["overrun"] = flags[0]
+        cols["incomplete"] = flags[1]
+        # where and why a frame was cut short: nearly always nothing, so categorical
+        err_codes = np.zeros(n, dtype=np.int64)
+        stage_codes = np.zeros(n, dtype=np.int64)
+        err_labels, stage_labels = [""], ["", *STAGES]
         for i, (st, e) in self.errors.items():
             if i < n:
-                stage[i], err[i] = st, e
-        cols["stage"] = stage
-        cols["error"] = err
-        cols["wall_ns"] = self.wall_ns[sl]
+                stage_codes[i] = stage_labels.index(st) if st in stage_labels else 0
+                err_codes[i] = len(err_labels)
+                err_labels.append(e)
+        cols["stage"] = _categorical(stage_codes, stage_labels)
+        cols["error"] = _categorical(err_codes, err_labels)
+        cols["wall_ns"] = self.wall_ns[:n].copy()
+        cost = np.ascontiguousarray(self.stage[sl].T)
         for s_i, s_name in enumerate(STAGES):
-            cols[f"cost_{s_name}_ns"] = self.stage[sl, s_i]
-        lev = np.zeros((n, n_act), dtype=np.int8)
-        felt = np.zeros((n, n_act), dtype=np.int8)
-        for changes, arr in ((self.lev_changes, lev), (self.felt_changes, felt)):
-            for k, (i0, row) in enumerate(changes):
-                i1 = changes[k + 1][0] if k + 1 < len(changes) else n
-                arr[i0:i1] = row
+            cols[f"cost_{s_name}_ns"] = cost[s_i]
+        lev = _fill_forward(self.lev_changes, n, n_act)
+        felt = _fill_forward(self.felt_changes, n, n_act)
         for k in range(n_act):
-            cols[f"level_{k:02d}"] = lev[:, k]
+            cols[f"level_{k:02d}"] = lev[k]
         for k in range(n_act):
-            cols[f"felt_{k:02d}"] = felt[:, k]
+            cols[f"felt_{k:02d}"] = felt[k]
         if self.per_obstacle:
+            olev = np.ascontiguousarray(self.olev[sl].T)
+            oact = np.ascontiguousarray(self.oact[sl].T)
             for k, nm in enumerate(obstacle_names or [f"row_{j}" for j in range(self.m_obs)]):
-                cols[f"obstacle_level_{nm}"] = self.olev[sl, k]
-                cols[f"obstacle_actuator_{nm}"] = self.oact[sl, k]
+                cols[f"obstacle_level_{nm}"] = olev[k]
+                cols[f"obstacle_actuator_{nm}"] = oact[k]
         return pd.DataFrame(cols, copy=False)
 
 

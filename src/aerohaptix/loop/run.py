@@ -149,8 +149,6 @@ def run_flight(
     Ctrl-C ends the flight normally.  ``log_path``: write the log there
     (Parquet, or CSV for ``.csv``).  Everything else is :class:`FrameStep`'s.
     """
-    from aerohaptix.loop.metrics import compute_metrics
-
     if max_time is not None and not (float(max_time) > 0):
         raise LoopError("max_time", max_time, "expected > 0 seconds")
     if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) < 1):
@@ -291,9 +289,10 @@ def run_flight(
     stage_sums = step.buf.stage[:n].sum(axis=0) if n else np.zeros(len(STAGES))
     return FlightResult(
         log=frame_df,
-        # the scene's barriers for barrier_frames (not for a world without a known scene)
-        metrics=compute_metrics(frame_df, goal=goal,
-                                barrier=getattr(world, "obstacles", None) if scene is not None else None),
+        # compute_metrics of the log, from the buffer's columns; the scene's barriers for
+        # barrier_frames (not for a world without a known scene)
+        metrics=step.buf.metrics(scene=scene, goal=goal,
+                                 barrier=getattr(world, "obstacles", None) if scene is not None else None),
         frames=n,
         stop_reason=reason,
         loop_seconds=loop_seconds,
