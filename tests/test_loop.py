@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aerohaptix.loop import (
     CONDITIONS,
@@ -168,3 +173,84 @@ def test_inside_barrier_agrees_with_evaluating_every_position(direction, preset)
     brute = np.array([np.any(ob.evaluate(x, np.zeros(3)).h[rows] < 0) for x in q])
     assert brute.any() and not brute.all()
     assert np.array_equal(inside_barrier(q, ob), brute)
+
+
+class _Sleepy:
+    """An operator that loses wall time in some frames (a busy machine), otherwise the inner one."""
+
+    def __init__(self, inner, every: int, seconds: float) -> None:
+        self.inner, self.every, self.seconds, self.k = inner, every, seconds, 0
+
+    def reset(self, scene):
+        self.inner.reset(scene)
+
+    def act(self, obs):
+        self.k += 1
+        if self.every and self.k % self.every == 0:
+            time.sleep(self.seconds)
+        return self.inner.act(obs)
+
+
+def test_an_unpaced_flight_on_a_wall_clock_virtual_vest_feels_the_same_however_fast_the_machine_runs():
+    from aerohaptix.sim.pilot import SimulatedOperator
+    from aerohaptix.vest import builtin_layout
+
+    scene = generate_scene("forward", seed=1)
+    lay = builtin_layout("aerohaptix-32")
+
+    def fly(every: int, seconds: float, uptime: float):
+        tr = VirtualTransport(VirtualVest.from_layout(lay))  # its own wall clock, as `study run --fast` has it
+        wall = tr.clock
+        tr.clock = lambda: wall() + uptime  # a session that has run for `uptime` s
+        ticks: list[float] = []  # wall times of the keep-alive's sends
+        real_send = tr.send
+
+        def send(cmds):
+            if threading.current_thread().name == "aerohaptix-vest-keepalive":
+                ticks.append(time.perf_counter())
+            return real_send(cmds)
+
+        tr.send = send
+        frames: list[float] = []  # wall time after each frame
+        with Vest(lay, tr, keepalive_hz=100.0, install_signal_handlers=False) as vest:
+            time.sleep(0.05)  # the keep-alive and the wall clock run before the flight
+            op = SimulatedOperator(sample_operator(3), seed=np.random.default_rng([3, 7]), directions=lay.directions)
+            res = run_flight(SimWorld(scene, preset="default"), _Sleepy(op, every, seconds), "VSC", vest=vest,
+                             preset="default", realtime=False, max_frames=400,
+                             observers=[lambda snap: frames.append(time.perf_counter())])
+            after = tr.clock()
+        return res, [x for x in ticks if frames[0] < x < frames[-1]], ticks, after
+
+    a, _, _, _ = fly(0, 0.0, 0.0)
+    b, ticks_during, ticks, after_b = fly(7, 0.004, 4321.5)  # ~0.23 s of wall time lost: ~23 ticks if they ran
+    machine = [c for c in a.log.columns if c.startswith(_MACHINE)]
+    pd.testing.assert_frame_equal(a.log.drop(columns=machine), b.log.drop(columns=machine), check_exact=True)
+    assert a.log["vest_commands"].sum() > 0 and (a.log[[f"felt_{k:02d}" for k in range(32)]].to_numpy() > 0).any()
+    assert ticks and not ticks_during  # the keep-alive ran before the flight, not during it
+    # the clock went on from where the flight left it (400 frames = 8 s), not back to the wall clock
+    assert after_b >= 4321.5 + 400 / 50.0
+
+
+def test_a_state_beyond_the_cbfs_range_stops_the_flight_with_the_field_named():
+    class _FarWorld(SimWorld):
+        def state(self):
+            ws = super().state()
+            return ws._replace(q=ws.q + 2e6)
+
+    with pytest.raises(LoopError, match=r"state\(\) gave a bad state at frame 0.*within \+-1e\+06"):
+        run_flight(_FarWorld(generate_scene("forward", seed=0)), _ScriptOperator(), "NA", max_frames=3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 40), st.lists(st.integers(0, 15), min_size=3, max_size=3)), max_size=12),
+       st.integers(0, 45))
+def test_levels_filled_forward_hold_each_change_until_the_next(changes, n):
+    from aerohaptix.loop.log import _fill_forward
+
+    changes = sorted(((i, np.array(r, dtype=np.int64)) for i, r in changes), key=lambda c: c[0])
+    want = np.zeros((n, 3), dtype=np.int8)
+    for k, (i0, row) in enumerate(changes):  # the reference: each row until the next change
+        i1 = changes[k + 1][0] if k + 1 < len(changes) else n
+        want[i0:i1] = row
+    got = _fill_forward(changes, n, 3)
+    assert got.flags.c_contiguous and np.array_equal(got.T, want)

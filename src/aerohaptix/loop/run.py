@@ -12,6 +12,7 @@ metadata).  A frame cut short after its vehicle command went out is kept, marked
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import threading
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from aerohaptix.loop.conditions import Condition
+from aerohaptix.loop.conditions import Condition, get_condition
 from aerohaptix.loop.interfaces import LoopError
 from aerohaptix.loop.log import STAGES, write_log
 from aerohaptix.loop.step import IDLE_SPEED, YAW_DEADBAND, YAW_RATE, FrameSnapshot, FrameStep
@@ -166,33 +167,47 @@ def run_flight(
         by_time = int(math.ceil(float(max_time) * fr - 1e-9))
         if by_time < n_limit:
             n_limit, limit_reason = by_time, "duration"
-    step = FrameStep(
-        world, operator, condition, preset=preset, layout=layout, vest=vest, force_device=force_device,
-        renderer=renderer, frame_rate=frame_rate, yaw_free=yaw_free, yaw_rate=yaw_rate,
-        yaw_deadband=yaw_deadband, idle_speed=idle_speed, observers=tuple(observers), wall_clock=realtime,
-        capacity=int(n_limit) if math.isfinite(n_limit) and n_limit < 1_000_000 else 3000,
-    )
-    if reset:
-        world.reset(seed=seed)
-        op_reset = getattr(operator, "reset", None)
-        if callable(op_reset):
-            op_reset(getattr(world, "scene", None))
-    buttons = frozenset(stop_buttons)
-    dt = step.dt
-    if handle_signals is None:
-        handle_signals = realtime
-    main = bool(handle_signals) and threading.current_thread() is threading.main_thread()
-    if step.vest is not None and not getattr(step.vest, "is_open", True):
-        step.vest.open()
-    remove_cb = None
-    if main:
-        # the process-wide stop coordinator (aerohaptix.vest.stop): on SIGINT, SIGTERM, SIGHUP or
-        # SIGQUIT it stops every open vest, runs this callback (force to zero, vehicle held), then
-        # raises SignalExit (KeyboardInterrupt for SIGINT) here, so the finally below keeps the log
-        from aerohaptix.vest.stop import add_stop_callback, install_stop_handlers
+    # unpaced, a virtual vest on the wall clock would make what is felt depend on the machine's
+    # speed: its wire follows the flight's clock instead, without keep-alive re-sends
+    flight_t = [0.0]
+    clocks = contextlib.ExitStack()
+    transport = getattr(vest, "transport", None) if vest is not None and not realtime else None
+    if getattr(transport, "on_wall_clock", False) and get_condition(condition).feedback == "vibration":
+        clocks.enter_context(transport.flight_clock(lambda: flight_t[0]))
+        pause = getattr(vest, "pause_keepalive", None)
+        if callable(pause):
+            clocks.enter_context(pause())
+    try:
+        step = FrameStep(
+            world, operator, condition, preset=preset, layout=layout, vest=vest, force_device=force_device,
+            renderer=renderer, frame_rate=frame_rate, yaw_free=yaw_free, yaw_rate=yaw_rate,
+            yaw_deadband=yaw_deadband, idle_speed=idle_speed, observers=tuple(observers), wall_clock=realtime,
+            capacity=int(n_limit) if math.isfinite(n_limit) and n_limit < 1_000_000 else 3000,
+        )
+        if reset:
+            world.reset(seed=seed)
+            op_reset = getattr(operator, "reset", None)
+            if callable(op_reset):
+                op_reset(getattr(world, "scene", None))
+        buttons = frozenset(stop_buttons)
+        dt = step.dt
+        if handle_signals is None:
+            handle_signals = realtime
+        main = bool(handle_signals) and threading.current_thread() is threading.main_thread()
+        if step.vest is not None and not getattr(step.vest, "is_open", True):
+            step.vest.open()
+        remove_cb = None
+        if main:
+            # the process-wide stop coordinator (aerohaptix.vest.stop): on SIGINT, SIGTERM, SIGHUP or
+            # SIGQUIT it stops every open vest, runs this callback (force to zero, vehicle held), then
+            # raises SignalExit (KeyboardInterrupt for SIGINT) here, so the finally below keeps the log
+            from aerohaptix.vest.stop import add_stop_callback, install_stop_handlers
 
-        install_stop_handlers()
-        remove_cb = add_stop_callback(lambda signum: _safe_stop(step, world, dt))
+            install_stop_handlers()
+            remove_cb = add_stop_callback(lambda signum: _safe_stop(step, world, dt))
+    except BaseException:  # nothing flew: the vest's own clock again
+        clocks.close()
+        raise
     reason = "error"
     overruns = 0
     failure: BaseException | None = None
@@ -227,8 +242,10 @@ def run_flight(
         else:
             reason = limit_reason
             limit = n_limit if math.isfinite(n_limit) else 1 << 62
+            frame = step._frame  # the frame's closure itself: no method call per frame
             while i < limit:
-                cmd = step(i, i * dt)
+                t = flight_t[0] = i * dt
+                cmd = frame(i, t)
                 i += 1
                 if buttons and buttons & cmd.buttons:
                     reason = "button"
@@ -250,6 +267,10 @@ def run_flight(
             for sig in STOP_SIGNALS:
                 prev[sig] = signal.signal(sig, lambda signum, frame: deferred.append(signum))
         errors = _safe_stop(step, world, dt)
+        try:
+            clocks.close()  # the vest's wall clock again, from where the flight left it
+        except BaseException as err:  # noqa: BLE001 - the log is written whatever happens
+            errors.append(err)
         written = None
         info = _meta(step, world, kind or ("live" if realtime else "sim"),
                      {"stop_reason": reason, "seed": seed, **(meta or {})})

@@ -202,12 +202,11 @@ def fly(
             from aerohaptix.vest import Vest
 
             lay = _layout(layout)
-            # unpaced (--fast): the emulated wire runs on the flight's clock, so the flight is the same every run
-            clock = (lambda: w.frame_t) if transport == "virtual" and fast else None
+            # unpaced (--fast), run_flight puts the virtual wire on the flight's clock and pauses the
+            # keep-alive, so the flight is the same every run
             tr = open_transport(transport, lay, port=port, ble_name=ble_name, ble_address=ble_address,
-                                serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol, clock=clock)
-            # unpaced there is no wall clock to keep alive against: the flight's own commands only
-            vest = stack.enter_context(Vest(lay, tr, keepalive_hz=0.0) if fast else Vest(lay, tr))
+                                serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol)
+            vest = stack.enter_context(Vest(lay, tr))
         force_device: Any = falcon
         if force_cond and input_ == "simulated":
             force_device = _HandForce()  # the simulated hand reads the force from its observation

@@ -19,9 +19,10 @@ to stop, so the host is the only safety net:
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from types import TracebackType
 from typing import Any
 
@@ -178,6 +179,7 @@ class Vest:
         self._ka_stop = threading.Event()
         self._ka_thread: threading.Thread | None = None
         self._ka_cursor = 0
+        self._ka_paused = 0  # pause_keepalive() blocks open
         self.last_error: BaseException | None = None
         """The last error the keep-alive thread met (it keeps running)."""
 
@@ -517,11 +519,28 @@ class Vest:
                 self._known = False
             self._levels[:] = 0
 
+    @contextlib.contextmanager
+    def pause_keepalive(self) -> Iterator[None]:
+        """No keep-alive re-sends within the block (a flight faster than real time on a virtual vest).
+
+        The re-sends come on the wall clock; in a flight that runs on its own
+        clock they would land at machine-dependent moments of the emulated wire.
+        """
+        with self._lock:
+            self._ka_paused += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._ka_paused -= 1
+
     def _keepalive_loop(self) -> None:
         period = 1.0 / self.keepalive_hz
         while not self._ka_stop.wait(period):
             try:
-                self.refresh()
+                with self._lock:  # the pause is checked and the tick sent under one lock
+                    if not self._ka_paused:
+                        self.refresh()
             except Exception as err:  # keep trying; set() reports failures
                 self.last_error = err
 

@@ -33,11 +33,13 @@ reports; the tests check this against the encoded route too).
 
 from __future__ import annotations
 
+import contextlib
+import math
 import random
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -821,6 +823,28 @@ def _decoded(commands: Sequence[BleCommand]) -> list[tuple[int, BleCommand, byte
     return out
 
 
+_FLIGHT_GRID_S = float(2**20)
+"""Unpaced flights start on multiples of this (s) of the virtual transport's clock (:meth:`VirtualTransport.flight_clock`)."""
+
+
+class _Shifted:
+    """``clock() + shift``: a wall clock moved on past a flight that ran faster than real time."""
+
+    def __init__(self, clock: Callable[[], float], shift: float) -> None:
+        self.clock, self.shift = clock, shift
+
+    def __call__(self) -> float:
+        return self.clock() + self.shift
+
+
+def _shifted(clock: Callable[[], float], shift: float) -> Callable[[], float]:
+    """``clock`` moved on by ``shift`` s (never back), one layer however many flights moved it."""
+    shift = max(shift, 0.0)
+    if isinstance(clock, _Shifted):
+        return _Shifted(clock.clock, clock.shift + shift)
+    return _Shifted(clock, shift)
+
+
 class VirtualTransport(Transport):
     """A transport that delivers to a :class:`VirtualVest` instead of hardware.
 
@@ -876,6 +900,8 @@ class VirtualTransport(Transport):
             self.ble_latency_s if ble_write_interval_s is None else float(ble_write_interval_s)
         )
         self.per_write = per_write
+        self.on_wall_clock = clock is None
+        """The transport runs on its own wall clock (no ``clock`` given): :meth:`flight_clock` may replace it."""
         if clock is None:
             t0 = time.perf_counter()
             clock = lambda: time.perf_counter() - t0  # noqa: E731
@@ -885,6 +911,35 @@ class VirtualTransport(Transport):
         self._radio_free_at = 0.0
         self._open = False
         self._lock = threading.RLock()  # re-entrant: a signal handler may send mid-send
+
+    @contextlib.contextmanager
+    def flight_clock(self, flight_t: Callable[[], float]) -> Iterator[None]:
+        """Within the block, send times are a flight's own time ``flight_t()`` (s from 0), not the wall clock.
+
+        For a flight run faster than real time (unpaced): on the wall clock the
+        emulated wire, and so what a simulated operator feels, would depend on how
+        fast the machine ran.  The flight's time 0 is the next whole multiple of
+        2^20 s (12 days) past the latest time the emulator has seen: the clock never
+        runs back, and the flight's times are the same floats on every run (from a
+        base that moved with the wall clock, the rounding of ``base + t`` would
+        move too).  After the block the wall clock goes on from where the flight
+        left it.  A transport made with its own ``clock`` keeps it (the block
+        changes nothing).
+        """
+        if not self.on_wall_clock:
+            yield
+            return
+        with self._lock:
+            prev = self.clock
+            seen = max(float(prev()), self._radio_free_at, self.vest.now)
+            base = math.ceil(seen / _FLIGHT_GRID_S) * _FLIGHT_GRID_S
+            self.clock = lambda: base + flight_t()
+        try:
+            yield
+        finally:
+            with self._lock:
+                end = max(float(self.clock()), self._radio_free_at, self.vest.now)
+                self.clock = _shifted(prev, end - float(prev()))
 
     @property
     def is_open(self) -> bool:
