@@ -360,6 +360,15 @@ class MultiCBF:
         u_ref = _vec3("u_ref", u_ref, MAX_MAGNITUDE).copy()  # results must not alias the caller's array
         if not isinstance(obstacles, Obstacles):
             raise CBFError("expected Obstacles", field="obstacles", value=type(obstacles).__name__)
+        return self._render_checked(st, u_ref, obstacles, force)
+
+    def _render_checked(self, st: Any, u_ref: np.ndarray, obstacles: Obstacles, force: bool = False) -> Feedback:
+        """:meth:`render` after its checks, for a caller that made them (the frame step, once per frame).
+
+        ``st``: a :class:`State`; ``u_ref``: a finite float64 3-vector within
+        ``MAX_MAGNITUDE`` that this call owns (it is rounded in place under a preset
+        with ``decimals`` and may be returned); ``obstacles``: :class:`Obstacles`.
+        """
         p = self.preset
         if p.decimals is not None:
             _round3(u_ref, p.decimals, out=u_ref)  # u_ref is this call's own copy
