@@ -41,6 +41,8 @@ _F = ("t", "qx", "qy", "qz", "vx", "vy", "vz", "yaw", "vcmd_x", "vcmd_y", "vcmd_
 # integer columns
 _I = ("collided", "collision_object", "visible_obstacles", "known_obstacles", "vibrating_obstacles",
       "vest_commands", "overrun", "incomplete", "idle")
+_WALL = len(_I)  # the integer row's column of wall_ns; the stage costs follow it
+_I_WIDTH = len(_I) + 1 + len(STAGES)
 
 
 def _categorical(codes: np.ndarray, labels: list[str]) -> Any:
@@ -72,9 +74,11 @@ def _category_dtype(cats: tuple[str, ...]) -> Any:
 
 def _codes(values: list[Any]) -> tuple[np.ndarray, list[Any]]:
     """Each value's index in the list of distinct values (in first-seen order), and that list."""
-    index: dict[Any, int] = {}
-    codes = np.array([index.setdefault(x, len(index)) for x in values], dtype=np.int64)
-    return codes, list(index)
+    seen = list(dict.fromkeys(values))  # a frame's status or buttons: a handful of distinct objects
+    if len(seen) <= 1:
+        return np.zeros(len(values), dtype=np.int64), seen
+    index = {x: k for k, x in enumerate(seen)}
+    return np.fromiter(map(index.__getitem__, values), dtype=np.int64, count=len(values)), seen
 
 
 def _fill_forward(changes: list[tuple[int, np.ndarray]], n: int, width: int) -> np.ndarray:
@@ -109,10 +113,9 @@ class _LogBuffer:
         self.m_obs = m_obs
         self.per_obstacle = per_obstacle
         self.F = np.zeros((cap, len(_F)))
-        self.I = np.zeros((cap, len(_I)), dtype=np.int64)
-        self.wall_ns = np.zeros(cap, dtype=np.int64)
+        # the integer columns, then wall_ns and each stage's cost: one row, one assignment a frame
+        self.I = np.zeros((cap, _I_WIDTH), dtype=np.int64)
         self.cpos = np.full((cap, 3), np.nan)
-        self.stage = np.zeros((cap, len(STAGES)), dtype=np.int64)
         self.olev = np.zeros((cap, m_obs if per_obstacle else 0), dtype=np.int8)
         self.oact = np.full((cap, m_obs if per_obstacle else 0), -1, dtype=np.int16)
         self.status: list[Any] = []
@@ -125,7 +128,7 @@ class _LogBuffer:
     def grow(self) -> None:
         """Double the capacity (a live flight that runs longer than planned)."""
         cap = self.cap * 2
-        for name in ("F", "I", "wall_ns", "cpos", "stage", "olev", "oact"):
+        for name in ("F", "I", "cpos", "olev", "oact"):
             old = getattr(self, name)
             new = np.empty((cap, *old.shape[1:]), dtype=old.dtype)
             new[: self.cap] = old
@@ -137,6 +140,16 @@ class _LogBuffer:
                 new[self.cap:] = 0
             setattr(self, name, new)
         self.cap = cap
+
+    @property
+    def wall_ns(self) -> np.ndarray:
+        """Each frame's wall clock at its start (ns since the epoch; 0 when not recorded)."""
+        return self.I[:, _WALL]
+
+    @property
+    def stage(self) -> np.ndarray:
+        """Each frame's cost per stage of :data:`STAGES` (ns)."""
+        return self.I[:, _WALL + 1 :]
 
     def _along(self, scene: Any) -> np.ndarray:
         """Metres along the scene's tunnel per frame (NaN without a scene)."""
@@ -234,10 +247,9 @@ class _LogBuffer:
                 err_labels.append(e)
         cols["stage"] = _categorical(stage_codes, stage_labels)
         cols["error"] = _categorical(err_codes, err_labels)
-        cols["wall_ns"] = self.wall_ns[:n].copy()
-        cost = np.ascontiguousarray(self.stage[sl].T)
+        cols["wall_ns"] = It[_WALL]
         for s_i, s_name in enumerate(STAGES):
-            cols[f"cost_{s_name}_ns"] = cost[s_i]
+            cols[f"cost_{s_name}_ns"] = It[_WALL + 1 + s_i]
         lev = _fill_forward(self.lev_changes, n, n_act)
         felt = _fill_forward(self.felt_changes, n, n_act)
         for k in range(n_act):

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import struct
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -211,6 +212,7 @@ class FrameStep:
     # ------------------------------------------------------------------ the frame
 
     def _build(self) -> Callable[[int, float], Any]:
+        from aerohaptix.cbf import Obstacles as obstacles_cls
         from aerohaptix.cbf import force_feedback
         from aerohaptix.cbf.barriers import MAX_MAGNITUDE
         from aerohaptix.cbf.dynamics import _trusted_state as trusted_state
@@ -223,6 +225,12 @@ class FrameStep:
         renderer = self.renderer
         render = renderer.render if callable(getattr(renderer, "render", None)) and vib else None
         solve = None if render is not None else renderer.solve
+        # the built-in renderers' entries after their checks: this frame checks the state, u_ref
+        # and the obstacles itself (the public render/solve stay for any other renderer)
+        render_checked = getattr(renderer, "_render_checked", None) if render is not None else None
+        solve_checked = getattr(renderer, "_solve_checked", None) if solve is not None else None
+        pre_r = getattr(renderer, "preset", None)
+        r_decimals = getattr(renderer, "decimals", getattr(pre_r, "decimals", None))  # rounds u_ref in place
         pre = self.preset
         force_gain, force_limit = pre.force_gain, pre.force_limit
         decimals = pre.decimals  # the paper preset rounds u_safe and u_ref before the force
@@ -248,6 +256,7 @@ class FrameStep:
         wall = time.time_ns if self.wall_clock else None
         count_nonzero = np.count_nonzero
         arr = np.array
+        frombuf, pack3 = np.frombuffer, struct.Struct("=3d").pack
         cos, sin, sqrt = math.cos, math.sin, math.sqrt
 
         # what has reached the skin: unit events from the transport's report, in its clock
@@ -294,10 +303,10 @@ class FrameStep:
                                     f"state() gave a bad state at frame {i} (expected finite values, "
                                     f"positions and velocities within +-{max_mag:g})")
                 yaw = float(yaw)
-                q = arr((qv0, qv1, qv2))
-                v = arr((vv0, vv1, vv2))
-                q.setflags(write=False)  # one copy shared by the operator, the CBF and the observers
-                v.setflags(write=False)
+                # one read-only copy shared by the operator, the CBF and the observers (arrays over
+                # immutable bytes: half the cost of np.array plus setflags)
+                q = frombuf(pack3(qv0, qv1, qv2))
+                v = frombuf(pack3(vv0, vv1, vv2))
                 visible = visible_of(q, yaw) if visible_of is not None else None
                 t1 = pc()
                 stage = 1
@@ -338,8 +347,13 @@ class FrameStep:
                 state = trusted_state(q, v, yaw)
                 obstacles = world.obstacles
                 nvib = 0
+                checked = (abs(r0) <= max_mag and abs(r1) <= max_mag and abs(r2) <= max_mag
+                           and isinstance(obstacles, obstacles_cls))
+                if checked:
+                    owned = u_ref if r_decimals is None else u_ref.copy()
                 if render is not None:
-                    fb = render(state, u_ref, obstacles)
+                    fb = render_checked(state, owned, obstacles) if checked and render_checked else render(
+                        state, u_ref, obstacles)
                     u_safe = fb.u_safe
                     status = fb.status
                     levels = fb.levels
@@ -348,7 +362,8 @@ class FrameStep:
                         buf.olev[i] = fb.level
                         buf.oact[i] = fb.actuator
                 else:
-                    res = solve(state, u_ref, obstacles)
+                    res = solve_checked(state, owned, obstacles) if checked and solve_checked else solve(
+                        state, u_ref, obstacles)
                     u_safe = res.u_safe
                     status = res.status
                     levels = None
@@ -416,17 +431,16 @@ class FrameStep:
                 nvis = int(count_nonzero(visible)) if visible is not None else 0
                 known = getattr(op, "n_known", 0)
                 if hit is not None:
-                    buf.I[i] = (1, hit.index, nvis, known, nvib, ncmd, 0, 0, idle)
+                    collided, h_index = 1, hit.index
                     buf.cpos[i] = hit.point
-                    if hit.index != carry["prev_obj"] or t - carry["prev_hit_t"] > 1.0:
+                    if h_index != carry["prev_obj"] or t - carry["prev_hit_t"] > 1.0:
                         self.collision_events += 1
-                    carry["prev_obj"], carry["prev_hit_t"] = hit.index, t
+                    carry["prev_obj"], carry["prev_hit_t"] = h_index, t
                 else:
-                    buf.I[i] = (0, -1, nvis, known, nvib, ncmd, 0, 0, idle)
-                if w_ns:
-                    buf.wall_ns[i] = w_ns
+                    collided, h_index = 0, -1
                 t6 = pc()
-                buf.stage[i] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+                buf.I[i] = (collided, h_index, nvis, known, nvib, ncmd, 0, 0, idle, w_ns,
+                            t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
                 buf.n = i + 1
             except BaseException as err:
                 if stage >= 4:  # the command went out: the vehicle moved on this frame, keep it
@@ -475,7 +489,9 @@ class FrameStep:
         buf.F[i] = row
         hits = g("hits") or ()
         hit = hits[0] if hits else None
-        buf.I[i] = (1 if hit else 0, hit.index if hit else -1, 0, 0, 0, 0, 0, 1, bool(g("idle", False)))
+        buf.I[i] = 0
+        buf.I[i, :9] = (1 if hit else 0, hit.index if hit else -1, 0, 0, 0, 0, 0, 1, bool(g("idle", False)))
+        buf.wall_ns[i] = g("w_ns", 0)
         if hit is not None:
             buf.cpos[i] = hit.point
         del buf.status[i:], buf.buttons[i:]  # a log stage cut short may have appended these
