@@ -254,3 +254,65 @@ def test_levels_filled_forward_hold_each_change_until_the_next(changes, n):
         want[i0:i1] = row
     got = _fill_forward(changes, n, 3)
     assert got.flags.c_contiguous and np.array_equal(got.T, want)
+
+
+class _Fixed:
+    """An operator holding one command."""
+
+    def __init__(self, v_cmd) -> None:
+        self.v_cmd = np.asarray(v_cmd, dtype=float)
+
+    def reset(self, scene):
+        pass
+
+    def act(self, obs):
+        return OperatorCommand(self.v_cmd.copy())
+
+
+def test_a_command_beyond_the_cbfs_range_gets_the_cbfs_own_error():
+    from aerohaptix.cbf import CBFError
+
+    with pytest.raises(CBFError, match="u_ref"):
+        run_flight(SimWorld(generate_scene("forward", seed=0)), _Fixed([3e6, 0.0, 0.0]), "NA", max_frames=3)
+
+
+@pytest.mark.parametrize("condition", ["NA", "VSC"])
+def test_any_renderer_with_the_public_methods_flies_and_gives_the_built_in_ones_answers(condition):
+    from aerohaptix.cbf import GlobalCBF, MultiCBF
+    from aerohaptix.vest import builtin_layout
+
+    class _PublicOnly:
+        """The built-in renderer seen only through its public render()/solve()."""
+
+        def __init__(self, inner) -> None:
+            self.inner = inner
+            self.calls = 0
+
+        def solve(self, state, u_ref, obstacles):
+            self.calls += 1
+            return self.inner.solve(state, u_ref, obstacles)
+
+        def render(self, state, u_ref, obstacles):
+            self.calls += 1
+            return self.inner.render(state, u_ref, obstacles)
+
+    scene = generate_scene("forward", seed=2)
+    lay = builtin_layout("aerohaptix-32")
+    inner = MultiCBF(lay, "default") if condition == "VSC" else GlobalCBF("default")
+    if condition == "NA":
+        del _PublicOnly.render  # a global-CBF renderer has solve() only
+    wrapped = _PublicOnly(inner)
+
+    def fly(renderer):
+        vest = None
+        if condition == "VSC":
+            vest = Vest(lay, VirtualTransport(VirtualVest.from_layout(lay), clock=lambda: 0.0),
+                        keepalive_hz=0.0, install_signal_handlers=False)
+        return run_flight(SimWorld(scene, preset="default"), _Fixed([4.0, 0.3, 0.0]), condition, preset="default",
+                          vest=vest, renderer=renderer, max_frames=400)
+
+    a = fly(wrapped)
+    b = fly(MultiCBF(lay, "default") if condition == "VSC" else GlobalCBF("default"))
+    assert wrapped.calls == 400
+    _same_flight(a.log, b.log)
+    assert (a.log["solver_status"] != "unconstrained").any()  # the barriers acted
