@@ -151,20 +151,31 @@ class _LogBuffer:
         """Each frame's cost per stage of :data:`STAGES` (ns)."""
         return self.I[:, _WALL + 1 :]
 
-    def _along(self, scene: Any) -> np.ndarray:
-        """Metres along the scene's tunnel per frame (NaN without a scene)."""
+    def _along(self, scene: Any, Ft: np.ndarray) -> np.ndarray:
+        """Metres along the scene's tunnel per frame (NaN without a scene), from the float columns ``Ft``."""
         if scene is None:
-            return np.full(self.n, np.nan)
-        return self.F[: self.n, 1 + scene.tunnel.axis] * scene.tunnel.sign
+            return np.full(Ft.shape[1], np.nan)
+        return Ft[1 + scene.tunnel.axis] * scene.tunnel.sign
 
-    def metrics(self, *, scene: Any, barrier: Any = None, goal: float = math.inf) -> dict[str, Any]:
+    def columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """The float and integer columns so far, one contiguous row per column (copies).
+
+        :meth:`to_frame` and :meth:`metrics` take them, so a finished flight
+        transposes its log once.
+        """
+        n = self.n
+        return np.ascontiguousarray(self.F[:n].T), np.ascontiguousarray(self.I[:n].T)
+
+    def metrics(
+        self, *, scene: Any, barrier: Any = None, goal: float = math.inf,
+        columns: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> dict[str, Any]:
         """:func:`~aerohaptix.loop.metrics.compute_metrics` of the log, from these columns (no DataFrame)."""
         from aerohaptix.loop.metrics import metrics_from_arrays
 
-        n = self.n
-        Fs, Is = self.F[:n], self.I[:n]
-        return metrics_from_arrays(Fs[:, 0], Fs[:, 1:4], self._along(scene), Fs[:, 8:11], Fs[:, 11],
-                                   Is[:, 0].astype(bool), Is[:, 1], Fs[:, 12:15], Fs[:, 15:18],
+        Ft, It = columns if columns is not None else self.columns()
+        return metrics_from_arrays(Ft[0], Ft[1:4].T, self._along(scene, Ft), Ft[8:11].T, Ft[11],
+                                   It[0].astype(bool), It[1], Ft[12:15].T, Ft[15:18].T,
                                    goal=goal, barrier=barrier)
 
     def to_frame(
@@ -173,20 +184,20 @@ class _LogBuffer:
         collider_names: tuple[str, ...] | None,
         obstacle_names: list[str] | None,
         scene: Any,
+        columns: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Any:
-        """The log as a pandas DataFrame (columns: docs/loop.md)."""
+        """The log as a pandas DataFrame (columns: docs/loop.md); ``columns``: :meth:`columns`, if made already."""
         import pandas as pd
 
         n = self.n
         sl = slice(0, n)
         # one contiguous array per column (a copy: the log does not change when the flight goes on)
-        Ft = np.ascontiguousarray(self.F[sl].T)
-        It = np.ascontiguousarray(self.I[sl].T)
+        Ft, It = columns if columns is not None else self.columns()
         n_act = self.n_act
         st_codes, st_seen = _codes(self.status[:n])
         obj = It[1]
         yaw_l = Ft[7]
-        along = self._along(scene)
+        along = self._along(scene, Ft)
         names = collider_names or ()  # live worlds may not name their objects
         cols: dict[str, Any] = {
             "frame": np.arange(n),

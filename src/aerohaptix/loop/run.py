@@ -274,7 +274,8 @@ def run_flight(
         written = None
         info = _meta(step, world, kind or ("live" if realtime else "sim"),
                      {"stop_reason": reason, "seed": seed, **(meta or {})})
-        frame_df = step.log_frame()
+        columns = step.buf.columns()  # transposed once for the log and the metrics
+        frame_df = step.log_frame(columns)
         if log_path is not None:
             try:
                 written = write_log(frame_df, log_path, info)
@@ -312,7 +313,7 @@ def run_flight(
         log=frame_df,
         # compute_metrics of the log, from the buffer's columns; the scene's barriers for
         # barrier_frames (not for a world without a known scene)
-        metrics=step.buf.metrics(scene=scene, goal=goal,
+        metrics=step.buf.metrics(scene=scene, goal=goal, columns=columns,
                                  barrier=getattr(world, "obstacles", None) if scene is not None else None),
         frames=n,
         stop_reason=reason,

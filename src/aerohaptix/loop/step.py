@@ -197,12 +197,16 @@ class FrameStep:
         """Frames logged so far."""
         return self.buf.n
 
-    def log_frame(self) -> Any:
-        """The flight log so far as a pandas DataFrame (columns: docs/loop.md)."""
+    def log_frame(self, columns: tuple[np.ndarray, np.ndarray] | None = None) -> Any:
+        """The flight log so far as a pandas DataFrame (columns: docs/loop.md).
+
+        ``columns``: ``self.buf.columns()`` if the caller made them already (for the metrics too).
+        """
         return self.buf.to_frame(
             collider_names=getattr(self.world, "names", None),
             obstacle_names=self.obstacle_names,
             scene=self.scene,
+            columns=columns,
         )
 
     def mark_overrun(self, i: int) -> None:
