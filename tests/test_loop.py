@@ -316,3 +316,25 @@ def test_any_renderer_with_the_public_methods_flies_and_gives_the_built_in_ones_
     assert wrapped.calls == 400
     _same_flight(a.log, b.log)
     assert (a.log["solver_status"] != "unconstrained").any()  # the barriers acted
+
+
+def test_a_world_may_give_its_state_as_plain_sequences_and_a_malformed_one_is_named():
+    from aerohaptix.loop import WorldState
+
+    class _ListWorld(SimWorld):
+        def state(self):
+            ws = super().state()
+            return WorldState(ws.t, ws.q.tolist(), tuple(ws.v.tolist()), ws.yaw)
+
+    scene = generate_scene("forward", seed=0)
+    a = run_flight(_ListWorld(scene), _ScriptOperator(), "NA", max_frames=40)
+    b = run_flight(SimWorld(scene), _ScriptOperator(), "NA", max_frames=40)
+    _same_flight(a.log, b.log)
+
+    class _BadWorld(SimWorld):
+        def state(self):
+            ws = super().state()
+            return ws._replace(v=ws.v[:2])
+
+    with pytest.raises(LoopError, match=r"world: state\(\) must give .* \(frame 0\)"):
+        run_flight(_BadWorld(scene), _ScriptOperator(), "NA", max_frames=3)

@@ -295,9 +295,13 @@ class FrameStep:
                     vv0, vv1, vv2 = vl
                 else:
                     ws = get_state()
-                    yaw = ws.yaw
-                    qv0, qv1, qv2 = ws.q.tolist()
-                    vv0, vv1, vv2 = ws.v.tolist()
+                    try:
+                        yaw = float(ws.yaw)
+                        qv0, qv1, qv2 = map(float, ws.q)  # an array, a list or a tuple of 3
+                        vv0, vv1, vv2 = map(float, ws.v)
+                    except (AttributeError, TypeError, ValueError):
+                        raise LoopError("world", ws, f"state() must give t, q (3 numbers), v (3 numbers) "
+                                                     f"and yaw (frame {i})") from None
                 # the state is checked here once, as State() would (finite, within MAX_MAGNITUDE;
                 # abs(nan) <= M is False), then handed to the CBF without a second check
                 if not (abs(qv0) <= max_mag and abs(qv1) <= max_mag and abs(qv2) <= max_mag
