@@ -295,6 +295,25 @@ def test_simulated_sessions_collect_and_analyze(tmp_path: Path) -> None:
     assert (tmp_path / "again" / "trials.csv").read_text() == (tmp_path / "trials.csv").read_text()
 
 
+def test_a_simulated_session_flies_the_same_flights_every_time(tmp_path: Path) -> None:
+    """`study run --fast` with simulated operators: the virtual vest (wall clock, keep-alive on) repeats exactly."""
+    from aerohaptix.loop import read_log
+
+    plan = _plan(1)
+    for run in ("a", "b"):
+        (tmp_path / run).mkdir()
+        _sim_session(plan, "P01", tmp_path / run, seed=4)
+    logs = sorted((tmp_path / "a" / "P01").glob("trial-*.parquet"))
+    assert len(logs) == 9
+    vib = 0
+    for path in logs:
+        a, b = read_log(path).frame, read_log(tmp_path / "b" / "P01" / path.name).frame
+        machine = [c for c in a.columns if c.startswith(("cost_", "wall_ns"))]
+        pd.testing.assert_frame_equal(a.drop(columns=machine), b.drop(columns=machine), check_exact=True)
+        vib += int(a["vest_commands"].sum() > 0)
+    assert vib == 3  # the three VSC trials sent to the vest
+
+
 @pytest.mark.parametrize("action", ["abort", "repeat"])
 def test_a_stopped_vibration_flight_leaves_the_vest_off(tmp_path: Path, action: str) -> None:
     """Abort or repeat a VSC trial over the simulator while the vest vibrates: the loop's finally stops it."""
