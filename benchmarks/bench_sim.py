@@ -21,6 +21,7 @@ would differ by design.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 from pathlib import Path
@@ -49,6 +50,11 @@ def main() -> None:
     warm = generate_scene("forward", 0)
     run_trial(warm, "VSC", sample_operator(0), seed=0, preset="default")  # imports, compiled kernel, caches
     _trial_before.run_trial(warm, "VSC", sample_operator(0), seed=0, preset="default")
+    # a full garbage collection scans every object the imports made (numba, pandas): ~55 ms here,
+    # a third of a trial, falling on whichever trial crosses the threshold. Frozen, it scans
+    # only what the trials make, so the ratio does not depend on where that one pause lands.
+    gc.collect()
+    gc.freeze()
     rows = []
     for condition in ("NA", "FSC", "VSC"):
         acc = {"new": [0, 0.0], "old": [0, 0.0]}
