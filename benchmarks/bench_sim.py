@@ -8,7 +8,9 @@ vest with wire timing, twice per trial: through :func:`aerohaptix.sim.run_trial`
 ``benchmarks/_trial_before.py`` (the simulator's own inline frame loop before the
 pipeline existed, frozen), interleaved so that both see the same machine load.
 Frames per second count whole trials: set-up, the frame loop, the log and the
-metrics.  The ratio column is after / before (> 1: the pipeline is faster); the
+metrics.  After the warm-up the start-up's objects are frozen (``gc.freeze``): a
+full collection of them costs about 55 ms here and would land on whichever trial
+crosses the threshold; the trials' own garbage is collected as usual.  The ratio column is after / before (> 1: the pipeline is faster); the
 target column is against 20,000 frames/s (a 60 s trial in 0.15 s).  Both runs
 must give the same metrics; the benchmark stops if they do not.  It flies the
 ``default`` preset: under ``paper`` the pipeline now rounds the Falcon force as the
