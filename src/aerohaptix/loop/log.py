@@ -29,8 +29,8 @@ STAGES: tuple[str, ...] = ("state", "operator", "cbf", "world", "feedback", "log
 ``state``: the world's state and the camera; ``operator``: what reached the skin,
 then the operator's command; ``cbf``: u_ref and the global CBF (and MultiCBF);
 ``world``: the vehicle command and its contacts; ``feedback``: the vest or the
-force device; ``log``: the log row (the authors' loop commanded the vehicle before the
-feedback too)."""
+force device; ``log``: the log row up to its last store, the one that records these
+costs (the authors' loop commanded the vehicle before the feedback too)."""
 
 _META_KEY = b"aerohaptix"
 
@@ -232,15 +232,9 @@ class _LogBuffer:
         cols["visible_obstacles"] = small[0]
         cols["known_obstacles"] = small[1]
         cols["vibrating_obstacles"] = small[2]
-        cols["force_x"] = Ft[18]
-        cols["force_y"] = Ft[19]
-        cols["force_z"] = Ft[20]
+        cols.update({_F[k]: Ft[k] for k in (18, 19, 20)})  # force_x/y/z
         cols["vest_commands"] = small[3]
-        cols["vest_wire_latency_s"] = Ft[21]
-        cols["cmd_vx"] = Ft[22]
-        cols["cmd_vy"] = Ft[23]
-        cols["cmd_vz"] = Ft[24]
-        cols["cmd_yaw_rate"] = Ft[25]
+        cols.update({_F[k]: Ft[k] for k in range(21, 26)})  # vest_wire_latency_s, cmd_vx/vy/vz, cmd_yaw_rate
         b_codes, b_seen = _codes(self.buttons[:n])
         cols["buttons"] = _categorical(b_codes, [",".join(sorted(b)) for b in b_seen])
         flags = It[6:9].astype(bool)
