@@ -173,12 +173,13 @@ def main() -> None:
     print(f"| stop (1 byte) | {lat20_stop * 1e3:.3f} | {PAPER_CHAIN_S * 1e3:.3f} | "
           f"{lat20_stop / PAPER_CHAIN_S:.3f} |")
 
-    cmp = compare_orders(layout)
-    cmp20 = compare_orders(layout, per_write=20)
+    cmp = compare_orders(layout, protocol="slots")
+    cmp20 = compare_orders(layout, per_write=20, protocol="slots")
+    cmpj = compare_orders(layout, protocol="json")  # the study's firmware: one command a write
     print("\n## Full 32-actuator update over 4 chains: worst-unit latency\n")
     print("| per write | part | farthest-first (ms) | naive (ms) | ratio |")
     print("|---:|---|---:|---:|---:|")
-    for pw, c in ((10, cmp), (20, cmp20)):
+    for pw, c in ((10, cmp), (20, cmp20), ("1 (json)", cmpj)):
         o, nv = c.optimised, c.naive
         print(f"| {pw} | send -> unit (BLE included) | {o.worst_s * 1e3:.3f} | {nv.worst_s * 1e3:.3f} | "
               f"{o.worst_s / nv.worst_s:.3f} |")

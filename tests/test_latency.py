@@ -61,14 +61,36 @@ def test_budget_against_the_paper():
     assert b.total_s == pytest.approx(b.paper_total_s, rel=0.02)  # 23 ms
     assert b.within_limit and b.chain_within_limit and b.limit_s == END_TO_END_LIMIT_S
     assert [r.paper_s for r in b.rows] == [0.005, 0.001, 0.014, 0.0025]
-    with_layout = latency_budget(LAYOUT)
+    with_layout = latency_budget(LAYOUT, protocol="slots")
     assert with_layout.full_update is not None
     assert with_layout.full_update_total_s == pytest.approx(
         0.006 + with_layout.full_update.worst_s
     )
-    fast_radio = latency_budget(LAYOUT, ble_latency_s=0.005)
+    fast_radio = latency_budget(LAYOUT, ble_latency_s=0.005, protocol="slots")
     assert fast_radio.full_update_total_s < with_layout.full_update_total_s
     assert latency_budget(units=5).chain_s == pytest.approx(chain_unit_latency(4))
-    one_write = latency_budget(LAYOUT, per_write=20).full_update
+    one_write = latency_budget(LAYOUT, per_write=20, protocol="slots").full_update
     assert one_write is not None and one_write.writes == 2  # per_write is not ignored
     assert with_layout.full_update.writes == 4
+
+
+def test_the_json_firmware_takes_a_write_per_command_and_is_the_authors_vests_default():
+    """The study's firmware: one JSON object a write, writes serialised, a stop written twice."""
+    json_full = full_update_latency(LAYOUT, protocol="json")
+    slots_full = full_update_latency(LAYOUT, protocol="slots")
+    assert json_full.protocol == "json" and json_full.writes == len(LAYOUT) == 32
+    # the last of 32 serialised writes (14 ms apart) leaves at 31 x 14 ms and arrives 14 ms later
+    assert 32 * 0.014 < json_full.worst_s < 32 * 0.014 + json_full.worst_wire_s
+    assert json_full.worst_s > 7 * slots_full.worst_s
+    assert json_full.worst_wire_s < slots_full.worst_wire_s  # one command on a chain at a time
+    stops = full_update_latency(LAYOUT, protocol="json", levels=[0] * len(LAYOUT))
+    assert stops.writes == 64  # each stop twice; a unit stops on the first
+    # the last unit's first stop is write 63 of 64: it acts then, not on its second copy
+    assert 63 * 0.014 < stops.worst_s < 64 * 0.014
+    # the budget follows the firmware profile: aerohaptix-32 is the study's v1-json
+    default = latency_budget(LAYOUT)
+    assert default.full_update is not None and default.full_update.protocol == "json"
+    assert default.full_update.worst_s == json_full.worst_s and not default.within_limit
+    assert latency_budget(builtin_layout("ideal-32")).full_update.protocol == "slots"
+    with pytest.raises(ValueError, match="protocol"):
+        full_update_latency(LAYOUT, protocol="morse")

@@ -94,9 +94,28 @@ def test_scan_lists_devices(monkeypatch):
 
 
 def test_latency_per_write_reaches_the_budget_too():
-    r = _run("latency", "--per-write", "20")
+    import json
+
+    r = _run("latency", "--per-write", "20", "--ble-protocol", "slots", "--json")
     assert r.exit_code == 0, r.output
-    assert "(2 writes," in r.output and "(4 writes," not in r.output
+    out = json.loads(r.output)
+    assert out["budget"]["full_update"]["writes"] == 2 and out["full_update"]["optimised"]["writes"] == 2
+
+
+def test_latency_models_the_layouts_firmware_unless_told_otherwise():
+    import json
+
+    r = _run("latency", "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    assert out["protocol"] == "json" and out["firmware"] == "v1-json"
+    assert out["full_update"]["optimised"]["writes"] == 32
+    assert "json protocol" in _run("latency").output
+    slots = json.loads(_run("latency", "--json", "--ble-protocol", "slots").output)
+    assert slots["protocol"] == "slots" and slots["full_update"]["optimised"]["writes"] == 4
+    assert json.loads(_run("latency", "--json", "--layout", "ideal-32").output)["protocol"] == "slots"
+    bad = _run("latency", "--ble-protocol", "morse")
+    assert bad.exit_code == 2 and "--ble-protocol" in bad.output
 
 
 def _authors_ids() -> list[int]:

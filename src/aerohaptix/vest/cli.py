@@ -333,7 +333,9 @@ def latency(
     firmware: str | None = typer.Option(
         None, "--firmware", help="Firmware profile v1 or v2 (default: the layout's)."
     ),
-    per_write: int = typer.Option(10, "--per-write", min=1, max=20, help="Commands per BLE write."),
+    per_write: int = typer.Option(10, "--per-write", min=1, max=20,
+                                  help="Commands per BLE write (the slots protocol)."),
+    ble_protocol: Annotated[str | None, ble_protocol_option()] = None,
     as_json: Annotated[bool, json_option("the budget, the full-update orders and every unit")] = False,
 ) -> None:
     """Emulated latency: single changes, a full update (naive vs farthest-first), the budget."""
@@ -347,19 +349,22 @@ def latency(
 
         lay = _layout(layout)
         fw = firmware or lay.firmware
-        firmware_profile(fw)  # validates the name
+        profile = firmware_profile(fw)  # validates the name
+        # the firmware's own protocol unless --ble-protocol says otherwise
+        proto = profile.ble_protocol if ble_protocol is None else resolve_ble_protocol(lay, ble_protocol)
         console = Console()
-        budget = lat.latency_budget(lay, firmware=fw, per_write=per_write)
+        budget = lat.latency_budget(lay, firmware=fw, per_write=per_write, protocol=proto)
+        cmp = lat.compare_orders(lay, per_write=per_write, protocol=proto)
         if as_json:
             from dataclasses import asdict
 
-            print_json({"layout": lay.name, "firmware": fw, "per_write": per_write,
-                        "budget": asdict(budget),
-                        "full_update": asdict(lat.compare_orders(lay, per_write=per_write)),
+            print_json({"layout": lay.name, "firmware": fw, "protocol": proto,
+                        "per_write": per_write if proto == "slots" else 1,
+                        "budget": asdict(budget), "full_update": asdict(cmp),
                         "units": [asdict(u) for u in lat.unit_latencies(lay)]})
             return
         t = Table("stage", "this project (ms)", "paper (ms)", "source",
-                  title=f"End-to-end budget (layout {lay.name}, firmware {fw})")
+                  title=f"End-to-end budget (layout {lay.name}, firmware {fw}, {proto} protocol)")
         for r in budget.rows:
             t.add_row(r.stage, _ms(r.value_s), _ms(r.paper_s), r.source)
         t.add_row("total: input + processing + BLE + 20-unit chain", _ms(budget.total_s),
@@ -378,9 +383,9 @@ def latency(
         verdict.append(f"chain under {budget.chain_limit_s * 1e3:.0f} ms: "
                        f"{'yes' if budget.chain_within_limit else 'NO'}")
         console.print("; ".join(verdict))
-        cmp = lat.compare_orders(lay, per_write=per_write)
+        per = f"{per_write} per BLE write" if proto == "slots" else "one JSON object per BLE write"
         t2 = Table("order", "writes", "worst (ms)", "mean (ms)", "spread (ms)", "worst chain part (ms)",
-                   title=f"Full update of all {len(lay)} actuators ({per_write} per BLE write)")
+                   title=f"Full update of all {len(lay)} actuators ({per})")
         for u in (cmp.naive, cmp.optimised):
             t2.add_row(u.order, str(u.writes), _ms(u.worst_s), _ms(u.mean_s), _ms(u.spread_s),
                        _ms(u.worst_wire_s))

@@ -9,7 +9,9 @@ the path) and reading when each unit acted:
   change, from the control unit to the unit;
 * :func:`full_update_latency` / :func:`compare_orders`: an update of every
   actuator of a layout at once, per actuator, per chain and worst, for the
-  naive (layout) order and the farthest-first order;
+  naive (layout) order and the farthest-first order, in either Bluetooth
+  protocol (``slots``: up to ``per_write`` commands a write; ``json``, the
+  study's firmware: one command a write, a stop written twice);
 * :func:`latency_budget`: the paper's end-to-end budget (5 ms input, 1 ms
   processing, 14 ms Bluetooth, 2.5 ms for a 20-unit chain; under 45 ms end to
   end and under 20 ms on the chain) next to the emulated figures.
@@ -21,11 +23,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from aerohaptix.protocol import (
     BLE_PER_WRITE_DEFAULT,
+    BLE_PROTOCOLS,
     BleCommand,
     encode_ble,
+    encode_ble_json,
     firmware_profile,
 )
 from aerohaptix.vest.layout import Layout
@@ -87,7 +92,8 @@ class UpdateLatency:
 
     ``per_actuator_s``: send -> unit acting, Bluetooth included, layout order;
     ``wire_s``: from the arrival of the actuator's BLE write at the control unit;
-    ``per_chain_s``/``per_chain_wire_s``: the worst of each chain.
+    ``per_chain_s``/``per_chain_wire_s``: the worst of each chain; ``protocol``:
+    the Bluetooth protocol the writes used (``slots`` or ``json``).
     """
 
     order: str
@@ -96,6 +102,7 @@ class UpdateLatency:
     wire_s: tuple[float, ...]
     per_chain_s: dict[int, float] = field(default_factory=dict)
     per_chain_wire_s: dict[int, float] = field(default_factory=dict)
+    protocol: str = "slots"
 
     @property
     def worst_s(self) -> float:
@@ -240,17 +247,22 @@ def full_update_latency(
     ble_write_interval_s: float | None = None,
     hop_processing_s: float = HOP_PROCESSING_S,
     levels: Sequence[int] | None = None,
+    protocol: str = "slots",
 ) -> UpdateLatency:
     """Emulate switching every actuator of ``layout`` on at once (from an idle vest).
 
     ``levels`` (layout order) overrides the single ``level``; actuators at 0 are
     sent a stop. The commands go out in ``order`` ("farthest-first" or
     "naive") through a virtual Bluetooth link (``ble_latency_s`` per write,
-    writes serialised ``ble_write_interval_s`` apart, ``per_write`` commands
-    each).
+    writes serialised ``ble_write_interval_s`` apart) in ``protocol``:
+    ``"slots"`` (``per_write`` commands a write) or ``"json"`` (the study's
+    firmware: one command a write, a stop written twice; ``per_write`` does not
+    apply). A unit acts on the first write that reaches it.
     """
     if order not in ORDERS:
         raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
+    if protocol not in BLE_PROTOCOLS:
+        raise ValueError(f"protocol must be one of {', '.join(map(repr, BLE_PROTOCOLS))}, got {protocol!r}")
     vals = [level] * len(layout) if levels is None else list(levels)
     if len(vals) != len(layout):
         raise ValueError(f"levels must have {len(layout)} values, got {len(vals)}")
@@ -265,11 +277,16 @@ def full_update_latency(
         ble_write_interval_s=ble_write_interval_s,
         per_write=per_write,
         clock=lambda: 0.0,
+        protocol=protocol,
     )
+    ordered = order_commands(cmds, order)
     transport.open()
-    report = transport.send(order_commands(cmds, order))
+    report = transport.send(ordered)
     transport.close()
-    by_place = {(c.chain, c.command.address): c for c in report.commands if c.command is not None}
+    by_place: dict[tuple[int, int], Any] = {}
+    for c in report.commands:  # the first report of a unit (a JSON stop is written twice)
+        if c.command is not None:
+            by_place.setdefault((c.chain, c.command.address), c)
     total, wire = [], []
     per_chain: dict[int, float] = {}
     per_chain_wire: dict[int, float] = {}
@@ -283,8 +300,8 @@ def full_update_latency(
         wire.append(w)
         per_chain[a.chain] = max(per_chain.get(a.chain, 0.0), t)
         per_chain_wire[a.chain] = max(per_chain_wire.get(a.chain, 0.0), w)
-    writes = -(-len(cmds) // per_write)
-    return UpdateLatency(order, writes, tuple(total), tuple(wire), per_chain, per_chain_wire)
+    writes = len(encode_ble_json(ordered)) if protocol == "json" else -(-len(cmds) // per_write)
+    return UpdateLatency(order, writes, tuple(total), tuple(wire), per_chain, per_chain_wire, protocol)
 
 
 def compare_orders(layout: Layout, **options: object) -> OrderComparison:
@@ -308,6 +325,7 @@ def latency_budget(
     hop_processing_s: float = HOP_PROCESSING_S,
     units: int | None = None,
     per_write: int = BLE_PER_WRITE_DEFAULT,
+    protocol: str | None = None,
 ) -> LatencyBudget:
     """The paper's end-to-end budget with the chain part emulated.
 
@@ -316,8 +334,8 @@ def latency_budget(
     figure). Input and processing are the paper's measurements (nothing here
     can emulate a gamepad); Bluetooth is the virtual link's latency. With a
     ``layout``, a second total covers a full update of all its actuators
-    through the virtual link, in farthest-first order, ``per_write`` commands
-    per BLE write.
+    through the virtual link, in farthest-first order, in ``protocol`` (default:
+    the firmware profile's; ``per_write`` commands per write for ``slots``).
     """
     fw_name = firmware or (layout.firmware if layout is not None else "v1")
     profile = firmware_profile(fw_name)
@@ -337,11 +355,11 @@ def latency_budget(
     if layout is not None:
         full = full_update_latency(
             layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s,
-            per_write=per_write,
+            per_write=per_write, protocol=protocol or profile.ble_protocol,
         )
         rows.append(
             BudgetRow(
-                f"full update of {len(layout)} actuators ({full.writes} writes, farthest-first)",
+                f"full update of {len(layout)} actuators ({full.writes} {full.protocol} writes, farthest-first)",
                 full.worst_s,
                 None,
                 "emulated (Bluetooth included)",
