@@ -520,3 +520,33 @@ def test_virtual_transport_json_and_slots_reach_the_same_state(cmds) -> None:
 def test_virtual_transport_rejects_unknown_protocol() -> None:
     with pytest.raises(ValueError, match="protocol"):
         VirtualTransport(protocol="morse")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 5.0), st.floats(0.0, 3.0), st.integers(0, 3)), min_size=1, max_size=6))
+def test_a_transport_clock_never_runs_back_over_flights_faster_than_real_time(plan):
+    """Wall gaps, unpaced flights of any length and sends in between: every reading is >= the last."""
+    from aerohaptix.vest.transports.virtual import _Shifted
+
+    tr = VirtualTransport(VirtualVest.from_layout(builtin_layout("ideal-32")))
+    wall = [0.0]
+    tr.clock = lambda: wall[0]  # still "on its own wall clock": a wall we can move by hand
+    tr.open()
+    readings = []
+    for gap, length, sends in plan:
+        wall[0] += gap
+        readings.append(tr.clock())
+        ft = [0.0]
+        with tr.flight_clock(lambda ft=ft: ft[0]):
+            base = tr.clock()
+            assert base % 2**20 == 0 and base >= readings[-1]
+            for k in range(sends + 1):
+                ft[0] = length * k / (sends + 1)
+                tr.send([BleCommand(0, 1, True, 8, 2)] if k % 2 == 0 else [BleCommand(0, 1, False)])
+                readings.append(tr.clock())
+            ft[0] = length
+            readings.append(tr.clock())
+        wall[0] += 0.001  # a little real time passes after the flight
+        readings.append(tr.clock())
+    assert readings == sorted(readings)
+    assert tr.clock() >= readings[-1] and not isinstance(tr.clock.clock, _Shifted)  # one layer, not one a flight
