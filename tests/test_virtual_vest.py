@@ -5,7 +5,7 @@ from __future__ import annotations
 import random
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from aerohaptix.protocol import (
@@ -524,6 +524,7 @@ def test_virtual_transport_rejects_unknown_protocol() -> None:
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.floats(0.0, 5.0), st.floats(0.0, 3.0), st.integers(0, 3)), min_size=1, max_size=6))
+@example([(5e-324, 0.0, 0)])  # found by hypothesis: seen / 2^20 underflowed to a base of 0
 def test_a_transport_clock_never_runs_back_over_flights_faster_than_real_time(plan):
     """Wall gaps, unpaced flights of any length and sends in between: every reading is >= the last."""
     from aerohaptix.vest.transports.virtual import _Shifted

@@ -933,6 +933,8 @@ class VirtualTransport(Transport):
             prev = self.clock
             seen = max(float(prev()), self._radio_free_at, self.vest.now)
             base = math.ceil(seen / _FLIGHT_GRID_S) * _FLIGHT_GRID_S
+            if base < seen:  # seen / grid underflowed (a tiny seen): the next multiple up
+                base += _FLIGHT_GRID_S
             self.clock = lambda: base + flight_t()
         try:
             yield
