@@ -258,8 +258,11 @@ def _json_default(o: Any) -> Any:
     return str(o)
 
 
-def progress(*, console: Any = None, disable: bool = False, transient: bool = False) -> Any:
-    """A rich progress bar on stderr: what, bar, done/total, elapsed and the time remaining."""
+def progress(*, console: Any = None, disable: bool = False, transient: bool = False, note: bool = False) -> Any:
+    """A rich progress bar on stderr: what, bar, done/total, elapsed and the time remaining.
+
+    ``note``: a column for the task's ``note`` field after the count (what is happening now).
+    """
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -270,8 +273,9 @@ def progress(*, console: Any = None, disable: bool = False, transient: bool = Fa
         TimeRemainingColumn,
     )
 
+    middle = (TextColumn("{task.fields[note]}"),) if note else ()
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), *middle, TimeElapsedColumn(),
         TextColumn("left"), TimeRemainingColumn(), console=console or Console(stderr=True),
         disable=disable, transient=transient,
     )

@@ -30,6 +30,7 @@ from aerohaptix._cli import (
     serial_mode_option,
     transport_option,
 )
+from aerohaptix._cli import progress as progress_bar
 
 __all__ = ["POINTERS", "collect"]
 
@@ -81,14 +82,6 @@ def collect(
     Every answer is saved before the next cue; run the same command again to resume.
     """
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
 
     from aerohaptix.layoutopt.collect import (
         CollectError,
@@ -130,11 +123,8 @@ def collect(
         vest = stack.enter_context(_make_vest(lay, transport, port=port, ble_name=ble_name,
                                               ble_address=ble_address, serial_mode=serial_mode, chain=chain))
 
-        progress = Progress(TextColumn("[bold]{task.fields[participant]}"), BarColumn(),
-                            MofNCompleteColumn(), TextColumn("{task.fields[note]}"),
-                            TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
-                            console=console, transient=False)
-        task = progress.add_task("collect", total=None, participant=participant, note="")
+        progress = progress_bar(console=console, note=True)
+        task = progress.add_task(participant, total=None, note="")
         state = {"completed": 0, "total": 0}
 
         def on_event(ev: CollectEvent) -> None:
