@@ -504,10 +504,11 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def test_cli_run_interrupted_then_killed_resumes_where_it_stopped(tmp_path: Path) -> None:
-    """Ctrl-C the command, then SIGKILL it, then run it to the end: nothing lost, nothing twice."""
-    port = _free_udp_port()
-    out = tmp_path / "cli.csv"
+def collect_command(out: Path, port: int, participant: str, *, seed: int):
+    """``layout collect`` as a subprocess over UDP (the actuator revealed, one repetition, no pauses).
+
+    Returns its argv, its environment and a function counting the rows written so far.
+    """
     code = (
         "import sys\n"
         "from aerohaptix.layoutopt import collect\n"
@@ -516,13 +517,22 @@ def test_cli_run_interrupted_then_killed_resumes_where_it_stopped(tmp_path: Path
         "from aerohaptix.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
-    args = [sys.executable, "-c", code, "layout", "collect", "--participant", "P08",
+    args = [sys.executable, "-c", code, "layout", "collect", "--participant", participant,
             "--out", str(out), "--pointer", "udp", "--udp-port", str(port), "--repetitions", "1",
-            "--seed", "5", "--duration", "0.01", "--gap", "0", "--break-every", "0"]
+            "--seed", str(seed), "--duration", "0.01", "--gap", "0", "--break-every", "0"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
 
     def rows() -> int:
         return max(0, out.read_text().count("\n") - 1) if out.exists() else 0
+
+    return args, env, rows
+
+
+def test_cli_run_interrupted_then_killed_resumes_where_it_stopped(tmp_path: Path) -> None:
+    """Ctrl-C the command, then SIGKILL it, then run it to the end: nothing lost, nothing twice."""
+    port = _free_udp_port()
+    out = tmp_path / "cli.csv"
+    args, env, rows = collect_command(out, port, "P08", seed=5)
 
     def run_until(n: int, sig: int) -> tuple[int, str]:
         proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

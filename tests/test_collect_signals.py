@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from aerohaptix.layoutopt import dataset
-from test_collect import ScriptedUdpParticipant, _free_udp_port
+from test_collect import ScriptedUdpParticipant, _free_udp_port, collect_command
 
 
 @pytest.mark.parametrize("sig", [s for s in ("SIGHUP", "SIGTERM", "SIGQUIT") if hasattr(signal, s)])
@@ -20,21 +18,7 @@ def test_a_stop_signal_keeps_every_answer_and_the_run_resumes(tmp_path: Path, si
     signum = getattr(signal, sig)
     port = _free_udp_port()
     out = tmp_path / "cli.csv"
-    code = (
-        "import sys\n"
-        "from aerohaptix.layoutopt import collect\n"
-        "base = collect.CollectSettings\n"
-        "collect.CollectSettings = lambda **k: base(**{**k, 'reveal_actuator': True})\n"
-        "from aerohaptix.cli import main\n"
-        "sys.exit(main(sys.argv[1:]))\n"
-    )
-    args = [sys.executable, "-c", code, "layout", "collect", "--participant", "P11",
-            "--out", str(out), "--pointer", "udp", "--udp-port", str(port), "--repetitions", "1",
-            "--seed", "2", "--duration", "0.01", "--gap", "0", "--break-every", "0"]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
-
-    def rows() -> int:
-        return max(0, out.read_text().count("\n") - 1) if out.exists() else 0
+    args, env, rows = collect_command(out, port, "P11", seed=2)
 
     bot = ScriptedUdpParticipant(("127.0.0.1", port))
     bot.start()
