@@ -13,7 +13,7 @@ from __future__ import annotations
 import html
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -218,15 +218,9 @@ def _blocks(analyses: dict[str, MetricAnalysis], notes: Sequence[str], questionn
     if figures:
         b.append(("img", figures[0]))
     for m, an in analyses.items():
-        b.append(("h2", f"{OBJECTIVE_METRICS.get(m, m)} (n = {an.anova.n})"))
-        b += [("p", t) for t in _dropped(an) if t]
-        if an.anova.notes:
-            b.append(("ul", [f"note: {n}" for n in an.anova.notes]))
-        b.append(("table", _ANOVA_HEAD, _anova_rows(an)))
-        if len(an.posthoc):
-            b += [("p", "Post-hoc (paired t, Bonferroni per family, as SPSS):"), ("table", _PH_HEAD, _ph_rows(an))]
-        else:
-            b.append(("p", "No significant effect: no post-hoc tests."))
+        b += _anova_blocks(OBJECTIVE_METRICS.get(m, m), an,
+                           caption="Post-hoc (paired t, Bonferroni per family, as SPSS):",
+                           none="No significant effect: no post-hoc tests.")
     if questionnaires is not None or sa is not None:
         b.append(("h1", "Subjective measures: questionnaires and situational awareness"))
         if len(figures) > 1:
@@ -248,13 +242,26 @@ def _blocks(analyses: dict[str, MetricAnalysis], notes: Sequence[str], questionn
             if isinstance(an, str):
                 b += [("h2", title), ("p", an)]
                 continue
-            b.append(("h2", f"{title} (n = {an.anova.n})"))
-            b += [("p", t) for t in _dropped(an) if t]
-            if an.anova.notes:
-                b.append(("ul", [f"note: {n}" for n in an.anova.notes]))
-            b.append(("table", _ANOVA_HEAD, _anova_rows(an)))
-            if len(an.posthoc):
-                b.append(("table", _PH_HEAD, _ph_rows(an)))
+            b += _anova_blocks(title, an)
+    return b
+
+
+def _anova_blocks(title: str, an: Any, *, caption: str | None = None, none: str | None = None) -> list[tuple]:
+    """One RM-ANOVA's blocks: heading with n, dropped participants, notes, the table, the post-hoc table.
+
+    ``caption``: a paragraph before the post-hoc table; ``none``: what to say when there is none.
+    """
+    b: list[tuple] = [("h2", f"{title} (n = {an.anova.n})")]
+    b += [("p", t) for t in _dropped(an) if t]
+    if an.anova.notes:
+        b.append(("ul", [f"note: {n}" for n in an.anova.notes]))
+    b.append(("table", _ANOVA_HEAD, _anova_rows(an)))
+    if len(an.posthoc):
+        if caption:
+            b.append(("p", caption))
+        b.append(("table", _PH_HEAD, _ph_rows(an)))
+    elif none:
+        b.append(("p", none))
     return b
 
 
