@@ -132,6 +132,8 @@ def _default_band():
 _ENGINE = Annotated[str, typer.Option(help="process (a local process pool) or ray.")]
 _ADDRESS = Annotated[str | None, typer.Option(help="Ray cluster to join (e.g. auto or ray://head:10001); default a local Ray.")]
 _WORKERS = Annotated[int, typer.Option(help="Workers (processes or Ray CPUs); results do not depend on it.")]
+_MAX_TIME = Annotated[float, typer.Option(help="Give up a flight after this many seconds.")]
+_QUICK = Annotated[bool, typer.Option("--quick", help="Short tunnels (15 m, 5 obstacles) for a fast first look.")]
 _BAND = Annotated[str, typer.Option("--difficulty-band", help="Maps within a difficulty band: default (bottleneck 0.9-1.2 m, 7-9 obstacles in the corridor), none, LO:HI or LO:HI,A:B.")]
 
 
@@ -147,8 +149,8 @@ def simulate(
     engine: _ENGINE = "process",
     address: _ADDRESS = None,
     band: _BAND = "default",
-    max_time: Annotated[float, typer.Option(help="Give up a flight after this many seconds.")] = 120.0,
-    quick: Annotated[bool, typer.Option("--quick", help="Short tunnels (15 m, 5 obstacles) for a fast first look.")] = False,
+    max_time: _MAX_TIME = 120.0,
+    quick: _QUICK = False,
     force: Annotated[bool, force_option()] = False,
     as_json: Annotated[bool, json_option("a summary of the flights and the hypotheses")] = False,
 ) -> None:
@@ -237,8 +239,8 @@ def sensitivity(
     engine: _ENGINE = "process",
     address: _ADDRESS = None,
     band: _BAND = "default",
-    max_time: Annotated[float, typer.Option(help="Give up a flight after this many seconds.")] = 120.0,
-    quick: Annotated[bool, typer.Option("--quick", help="Short tunnels (15 m, 5 obstacles) for a fast first look.")] = False,
+    max_time: _MAX_TIME = 120.0,
+    quick: _QUICK = False,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
     """Vary each assumed operator parameter over its plausible range: do H1 and H2 still hold?"""
