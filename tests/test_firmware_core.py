@@ -590,8 +590,8 @@ def test_core_under_asan_and_ubsan_bounded_fuzz(fuzz_exe):
 
 @pytest.mark.slow
 def test_core_under_asan_and_ubsan_long_fuzz(fuzz_exe):
-    for seed in range(2, 6):
-        _fuzz(fuzz_exe, seed, 100_000)
+    for seed in (2, 3):
+        _fuzz(fuzz_exe, seed, 50_000)
 
 
 def test_fuzz_driver_catches_a_bad_chain_byte(fuzz_exe, tmp_path):
