@@ -13,6 +13,7 @@ with AddressSanitizer and UndefinedBehaviorSanitizer.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 
 import pytest
@@ -30,6 +31,7 @@ from _cu_core import (
     F_FREQ,
     F_MODE,
     F_WAVE,
+    FW_DIR,
     PROTO_JSON,
     QUEUE_LEN,
     R_CHAIN,
@@ -46,7 +48,15 @@ from _cu_core import (
     load,
     pack_event,
 )
-from aerohaptix.protocol import BleCommand, encode_ble, encode_ble_json
+from aerohaptix.protocol import (
+    BLE_CHARACTERISTIC_UUID,
+    BLE_DEFAULT_NAME,
+    BLE_JSON_NAME,
+    BLE_SERVICE_UUID,
+    BleCommand,
+    encode_ble,
+    encode_ble_json,
+)
 from aerohaptix.vest.transports.cu_serial import parse_serial_batch
 from aerohaptix.vest.transports.virtual import VirtualVest
 
@@ -599,3 +609,34 @@ def test_fuzz_driver_catches_a_bad_chain_byte(fuzz_exe, tmp_path):
     res = subprocess.run([str(fuzz_exe), "selftest"], capture_output=True, text=True, timeout=60, check=False)
     assert res.returncode != 0 and "chain" in res.stderr
 
+
+
+# --------------------------------------------------------------------------- the board glue's constants
+
+
+def _profile_block(ino: str, board: str) -> str:
+    feather, _, qtpy = ino.partition("#else\n#define PROFILE_NAME")
+    block = feather[feather.index("#if defined(AEROHAPTIX_BOARD_FEATHER_ESP32)\n#define PROFILE_NAME"):]
+    return block if board == "feather" else "#define PROFILE_NAME" + qtpy[: qtpy.index("#endif")]
+
+
+@pytest.mark.parametrize(("board", "name", "service", "protocol", "pins"), [
+    # adafruit_esp32_ble_peripheral.ino@84488ab lines 10, 20, 199 (the study's vest)
+    ("feather", "FEATHER_ESP32", "f10016f6-542b-460a-ac8b-bbb0b2010597", "CU_PROTO_JSON",
+     [26, 25, 5, 19, 21, 14, 32, 15]),
+    # QTPyS3.ino@8f9d421: name, service ...0599, pins 18, 17, 9, 8
+    ("qtpy", "QT Py ESP32-S3", "f10016f6-542b-460a-ac8b-bbb0b2010599", "CU_PROTO_SLOTS", [18, 17, 9, 8]),
+])
+def test_board_glue_profiles_say_what_the_authors_boards_say(board, name, service, protocol, pins):
+    """The glue cannot be compiled here; its profile constants at least match the authors' and the host's."""
+    ino = (FW_DIR / "control-unit.ino").read_text()
+    block = _profile_block(ino, board)
+    assert f'#define PROFILE_NAME "{name}"' in block
+    assert f'#define SERVICE_UUID "{service}"' in block
+    assert f"kProtocol = {protocol};" in block
+    found = re.search(r"kChainPin\[\] = \{([^}]*)\}", block)
+    assert found and [int(p) for p in found.group(1).split(",")] == pins
+    assert f'#define CHARACTERISTIC_UUID "{BLE_CHARACTERISTIC_UUID}"' in ino
+    assert name == (BLE_JSON_NAME if board == "feather" else BLE_DEFAULT_NAME)
+    if board == "qtpy":
+        assert service == BLE_SERVICE_UUID
