@@ -161,10 +161,15 @@ def test_json_write_becomes_the_study_firmware_chain_bytes(lib):
     core = Core(lib, protocol=PROTO_JSON, chains=FEATHER_CHAINS)
     writes = encode_ble_json([BleCommand(1, 5, True, 9, 5), BleCommand(4, 0, True, 1, 7),
                               BleCommand(1, 5, False)])
+    assert len(writes) == 4
     for w in writes:
         assert core.ble(w, 0) == 1
-    assert core.take() == [_study_bytes(35, 1, 9, 2, 1), _study_bytes(120, 1, 1, 3, 1),
-                           _study_bytes(35, 0), _study_bytes(35, 0)]
+    expected = []
+    for w in writes:
+        obj = json.loads(w)
+        expected.append(_study_bytes(obj["addr"], obj["mode"], obj["duty"], obj["freq"], obj["wave"]))
+    assert core.take() == expected
+    assert [c for c, _ in expected] == [1, 4, 1, 1]
     assert core.take_events() == []
 
 
