@@ -84,7 +84,7 @@ enum cu_reason {
     CU_R_TOO_LONG = 2,    /* value: the write's length (> CU_WRITE_MAX) */
     CU_R_LENGTH = 3,      /* slots: value: the length, not a multiple of 3 */
     CU_R_CHAIN = 4,       /* value: a chain without a connector on this board */
-    CU_R_NOT_JSON = 5,    /* value: byte offset in the segment where parsing failed */
+    CU_R_NOT_JSON = 5,    /* value: offset in the segment where parsing failed (a NUL: in the write) */
     CU_R_FIELD = 6,       /* `field` missing, not an integer or out of range; value: it */
     CU_R_TOO_MANY = 7,    /* JSON: segments after the 7th dropped (the study rule) */
     CU_R_SERIAL = 8       /* serial strict mode: value: batch length, not a multiple of 3 */
