@@ -301,9 +301,11 @@ def test_firmware_profiles() -> None:
     assert v1 is P.FIRMWARE_V1 and v2 is P.FIRMWARE_V2
     assert firmware_profile() is v1
     assert v1.frequencies_hz == (123, 145, 170, 200, 235, 275, 322, 384)
-    assert v1.measured_frequencies_hz == (122, 145, 170, 198, 233, 274, 319, 381)
-    assert v1.duty_fraction[0] == 0 and v1.duty_fraction[15] == 1
-    assert v1.duty_fraction[6] == pytest.approx(6 / 15)
+    # computed from Vibration_Unit.c @ 8f9d421: PR2 127..40, 8 MHz / (16 (PR2 + 1) 32)
+    assert v1.measured_frequencies_hz == (122.1, 144.7, 169.8, 197.8, 233.2, 274.1, 318.9, 381.1)
+    # on for `duty` ticks of each 16-tick half: duty/16, never fully on
+    assert v1.duty_fraction[0] == 0 and v1.duty_fraction[15] == 15 / 16
+    assert v1.duty_fraction[6] == pytest.approx(6 / 16)
     assert v2.duty_fraction[15] == pytest.approx(0.99) and v2.duty_fraction[4] == 0.05
     assert v2.frequencies_hz[0] == 116 and v2.frequencies_hz[-1] == 357
     ratios = np.diff(np.log(v2.frequencies_hz))
@@ -314,13 +316,13 @@ def test_firmware_profiles() -> None:
         assert prof.max_units_per_chain == 20
         assert prof.doc
     assert "APPROXIMATE" in v2.doc
-    assert v1.frequency(2) == 170 and v1.frequency(2, measured=True) == 170
+    assert v1.frequency(2) == 170 and v1.frequency(2, measured=True) == 169.8
     with pytest.raises(ProtocolError, match="freq"):
         v1.frequency(8)
 
 
 def test_unknown_firmware_lists_known_names() -> None:
-    with pytest.raises(ProtocolError, match=r"'v3'.*'v1', 'v1-json', 'v2'"):
+    with pytest.raises(ProtocolError, match=r"'v3'.*'v1', 'v1-json', 'v1-toolkit', 'v2'"):
         firmware_profile("v3")
 
 
@@ -345,7 +347,7 @@ def test_encoders_accept_iterators_and_reject_strangers() -> None:
 
 # ----------------------------------------------------------------------------- BLE, JSON firmware
 
-json_cmds = st.builds(BleCommand, chains, st.integers(0, 29), st.booleans(), duties, freqs)
+json_cmds = st.builds(BleCommand, st.integers(0, 7), st.integers(0, 29), st.booleans(), duties, freqs)
 
 
 def test_json_writes_are_the_study_hosts_objects() -> None:
@@ -374,6 +376,17 @@ def test_json_round_trip(cmds: list[BleCommand]) -> None:
     assert back == want
 
 
+@SETTINGS
+@given(st.lists(json_cmds, max_size=12), st.integers(1, 7))
+def test_json_batches_decode_as_the_firmware_reads_them(cmds: list[BleCommand], per_write: int) -> None:
+    writes = P.encode_ble_json(cmds, per_write)
+    assert all(w.count(b"\n") < per_write for w in writes)
+    got = [a for w in writes for a in P.decode_ble_json_write(w)]
+    want = [x for c in cmds for x in ([c] if c.start else [BleCommand(c.chain, c.address, False)] * 2)]
+    assert [a.command for a in got] == want and all(a.note is None for a in got)
+    assert [a.wire for a in got] == [c.to_chain().wire for c in want]
+
+
 @pytest.mark.parametrize(
     ("payload", "match"),
     [
@@ -394,6 +407,23 @@ def test_json_decoder_is_strict(payload: bytes, match: str) -> None:
         P.decode_ble_json(payload)
 
 
+def test_study_profile_reads_the_data_byte_as_receive_main_c_at_84488ab() -> None:
+    js = firmware_profile("v1-json")
+    # bits 2..1 frequency (PR2 173/111/92/64, commented 90/140/180/240 Hz), bit 0 waveform
+    assert js.frequencies_hz == (90, 90, 140, 140, 180, 180, 240, 240)
+    assert [js.waveform(i) for i in range(8)] == ["square", "sine"] * 4
+    # from the timer: square 8 MHz / (16 (PR2+1) 31), sine 8 MHz / (4 (PR2+1) 128)
+    fosc4 = 8e6
+    for f, pr in enumerate((173, 111, 92, 64)):
+        assert js.frequency(2 * f, measured=True) == pytest.approx(fosc4 / (16 * (pr + 1) * 31), abs=0.05)
+        assert js.frequency(2 * f + 1, measured=True) == pytest.approx(fosc4 / (4 * (pr + 1) * 128), abs=0.05)
+    assert js.frequency(4, measured=True) == 173.4  # the study's "freq": 2, "wave": 0
+    assert js.duty_fraction[15] == pytest.approx(30 / 31) and js.duty_fraction[8] == pytest.approx(16 / 31)
+    assert not js.address_clears_pending and firmware_profile("v1").address_clears_pending
+    assert js.max_chains == 8 and firmware_profile("v1-toolkit").max_chains == 4
+    assert js.keepalive_hz == 0 and js.changes_only and js.json_max_objects == 7
+
+
 def test_json_cannot_express_addresses_from_30() -> None:
     with pytest.raises(ProtocolError, match="address must be < 30"):
         P.encode_ble_json([BleCommand(0, 30, True, 1, 2)])
@@ -404,6 +434,6 @@ def test_firmware_profiles_say_which_protocol() -> None:
     assert firmware_profile("v2").ble_protocol == "slots"
     js = firmware_profile("v1-json")
     assert js.ble_protocol == "json" and js.ble_name == "FEATHER_ESP32"
-    assert js.frequencies_hz == firmware_profile("v1").frequencies_hz
+    assert js.ble_service_uuid.endswith("0597") and firmware_profile("v1").ble_service_uuid.endswith("0599")
     with pytest.raises(ProtocolError, match="ble_protocol"):
         P.FirmwareProfile("x", (1,) * 8, (1,) * 8, (0.0,) * 16, ble_protocol="morse")

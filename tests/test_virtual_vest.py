@@ -14,8 +14,11 @@ from aerohaptix.protocol import (
     ChainCommand,
     ProtocolError,
     _trusted_ble,
+    decode_ble_json_write,
     encode_ble,
+    encode_ble_json,
     encode_chain,
+    firmware_profile,
 )
 from aerohaptix.vest.layout import builtin_layout
 from aerohaptix.vest.transports import (
@@ -262,17 +265,30 @@ def test_ble_frame_rules():
     assert vest.receive_ble(b"", 0.0).commands == ()
 
 
-def test_chains_run_in_parallel_and_queue_per_line():
+def test_the_control_unit_writes_chains_one_after_another():
+    # every published control unit bit-bangs the chains with EspSoftwareSerial (interrupts off,
+    # write() returns when the bytes are out): chain 1's command waits for chain 0's two bytes
     vest = VirtualVest({0: 5, 1: 5})
     cmds = [BleCommand(0, 4, True, 1, 0), BleCommand(1, 4, True, 1, 0), BleCommand(0, 4, False)]
     r = vest.receive_ble(encode_ble(cmds)[0], 1.0)
     a, b, c = (x.applied_at for x in r.commands)
-    assert a == pytest.approx(b, abs=1e-12)  # two chains, same time
-    assert c - 1.0 == pytest.approx(2 * B + 5 * (B + P), abs=1e-12)  # queued behind 2 bytes
+    assert b - a == pytest.approx(2 * B, abs=1e-12)
+    assert [x.sent_at - 1.0 for x in r.commands] == pytest.approx([0.0, 2 * B, 4 * B], abs=1e-12)
+    assert c - 1.0 == pytest.approx(4 * B + 5 * (B + P), abs=1e-12)
+    # a later write while the control unit is still writing waits for it, whatever the chain
+    r2 = vest.receive_ble(encode_ble([BleCommand(1, 0, False)])[0], 1.0 + B)
+    assert r2.commands[0].sent_at == pytest.approx(1.0 + 5 * B)
+
+
+def test_parallel_chains_when_the_profile_says_so():
+    from dataclasses import replace
+
+    vest = VirtualVest({0: 5, 1: 5}, firmware=replace(firmware_profile("v1"), sequential_chains=False))
+    cmds = [BleCommand(0, 4, True, 1, 0), BleCommand(1, 4, True, 1, 0), BleCommand(0, 4, False)]
+    r = vest.receive_ble(encode_ble(cmds)[0], 1.0)
+    a, b, c = (x.applied_at for x in r.commands)
+    assert a == pytest.approx(b, abs=1e-12)  # two lines, same time
     assert r.commands[2].sent_at == pytest.approx(1.0 + 2 * B)
-    # a later frame while the line is still busy waits for it
-    r2 = vest.receive_ble(encode_ble([BleCommand(0, 0, False)])[0], 1.0 + B)
-    assert r2.commands[0].sent_at == pytest.approx(1.0 + 3 * B)
 
 
 def test_twentieth_unit_latency_matches_the_paper():
@@ -495,8 +511,109 @@ def test_virtual_vest_decodes_the_json_firmware() -> None:
     assert vest.unit(5, 0) == UnitState(True, 1, 7, False)
     vest.receive_ble_json(b'{"addr": 37, "mode": 0, "duty": 0, "freq": 2, "wave": 0}', 0.02)
     assert not vest.unit(1, 7).running
-    bad = vest.receive_ble_json(b'{"addr": 37, "mode": 1}', 0.03)
-    assert bad.rejected and "keys" in bad.rejected and not bad.commands
+    # missing keys read as 0 (ArduinoJson): a start with duty 0, frequency 0
+    part = vest.receive_ble_json(b'{"addr": 37, "mode": 1}', 0.03)
+    assert part.rejected is None and vest.unit(1, 7) == UnitState(True, 0, 0, False)
+
+
+def _study_vest(**kw) -> VirtualVest:
+    return VirtualVest.from_layout(builtin_layout("aerohaptix-32"), **kw)
+
+
+def test_json_firmware_turns_garbage_into_a_stop_to_id_0() -> None:
+    # VibraForge 84488ab adafruit_esp32_ble_peripheral.ino: deserializeJson's error is ignored, every
+    # field reads 0: mode 0 = stop, addr 0 = chain 0 unit 0 (the chain-0 power converter)
+    vest = _study_vest()
+    vest.receive_ble_json(b'{"addr": 0, "mode": 1, "duty": 1, "freq": 3, "wave": 1}', 0.0)
+    assert vest.unit(0, 0).running
+    slot_frame = encode_ble([BleCommand(5, 1, True, 8, 4)])[0]  # a slots write sent to the JSON firmware
+    rep = vest.receive_ble_json(slot_frame, 0.1)
+    assert not vest.unit(0, 0).running and not vest.unit(5, 1).running
+    assert rep.commands[0].data == b"\x00" and rep.notes and "stop to id 0" in rep.notes[0]
+    for junk in (b"hello", b"[1, 2]", b"5", b" ", b'{"addr": NaN}'):
+        vest.receive_ble_json(b'{"addr": 0, "mode": 1, "duty": 1, "freq": 3, "wave": 1}', vest.now)
+        vest.receive_ble_json(junk, vest.now)
+        assert not vest.unit(0, 0).running, junk
+
+
+def test_json_firmware_ignores_ids_of_256_and_more() -> None:
+    vest = _study_vest()
+    rep = vest.receive_ble_json(b'{"addr": 300, "mode": 1, "duty": 5, "freq": 2, "wave": 0}', 0.0)
+    assert rep.commands == () and not vest.running() and "0..255" in rep.notes[0]
+    rep = vest.receive_ble_json(b'{"addr": -1, "mode": 0}', 0.0)
+    assert rep.commands == ()
+    # 240..255 is chain 8, a UART the board never set up: nothing reaches a unit
+    rep = vest.receive_ble_json(b'{"addr": 241, "mode": 1, "duty": 5, "freq": 2, "wave": 0}', 0.0)
+    assert not vest.running() and all(not c.events for c in rep.commands)
+    with pytest.raises(ProtocolError, match="256"):
+        encode_ble_json([BleCommand(8, 16, True, 1, 0)])
+
+
+def test_json_firmware_executes_at_most_7_objects_per_write() -> None:
+    vest = _study_vest()
+    ids = [151, 152, 153, 154, 155, 156, 157, 158, 159]
+    payload = b"\n".join(b'{"addr": %d, "mode": 1, "duty": 3, "freq": 2, "wave": 0}' % i for i in ids)
+    rep = vest.receive_ble_json(payload, 0.0)
+    assert len(rep.commands) == 7
+    assert sorted(a for (c, a) in vest.running()) == [1, 2, 3, 4, 5, 6, 7]  # 158, 159 dropped
+    # empty pieces count towards the 7 and are skipped
+    actions = decode_ble_json_write(b"\n".join([b""] * 6 + [b'{"addr": 31, "mode": 1}', b'{"addr": 32, "mode": 1}']))
+    assert [a.command.address for a in actions] == [1]
+    # a NUL ends the write (the firmware copies it into a String); text after the object is ignored
+    assert decode_ble_json_write(b'{"addr": 31, "mode": 1}\x00\n{"addr": 32, "mode": 1}')[0].command.address == 1
+    assert decode_ble_json_write(b'  {"addr": 33, "mode": 1, "duty": 2} trailing')[0].command.duty == 2
+
+
+def test_json_firmware_does_not_mask_the_data_byte() -> None:
+    # 128 + (duty << 3) + (freq << 1) + wave, as uint8_t: duty 16 overflows to 0x80 + ...
+    vest = _study_vest()
+    rep = vest.receive_ble_json(b'{"addr": 151, "mode": 1, "duty": 16, "freq": 0, "wave": 0}', 0.0)
+    assert rep.commands[0].data == bytes((0x03, 0x00)) and rep.commands[0].command is None
+    assert rep.notes
+    # mode 2 is not a start: the one byte (address << 1) + 2 is written (an address byte for unit 2)
+    assert decode_ble_json_write(b'{"addr": 151, "mode": 2}')[0].wire == bytes((0x04,))
+    # floats are truncated, booleans are 0/1 (ArduinoJson as<int>)
+    a = decode_ble_json_write(b'{"addr": 151.9, "mode": true, "duty": 3.7, "freq": 2, "wave": false}')[0]
+    assert a.command == BleCommand(5, 1, True, 3, 4)
+
+
+def test_json_batches_execute_as_single_writes_do() -> None:
+    cmds = [BleCommand(5, 1, True, 3, 4), BleCommand(1, 2, False), BleCommand(4, 8, True, 15, 4)]
+    one, batched = _study_vest(), _study_vest()
+    for w in encode_ble_json(cmds):
+        one.receive_ble_json(w, one.now)
+    writes = encode_ble_json(cmds, per_write=7)
+    assert len(writes) == 1 and writes[0].count(b"\n") == 3  # the stop twice
+    batched.receive_ble_json(writes[0], 0.0)
+    assert one.snapshot() == batched.snapshot()
+    with pytest.raises(ProtocolError, match="per_write"):
+        encode_ble_json(cmds, per_write=8)
+
+
+def test_study_units_keep_a_pending_start_across_another_units_address_byte() -> None:
+    # receive_main.c @ 84488ab: an address byte for a farther unit is forwarded, state kept; since
+    # ed6a47d the units clear it. Lose unit 0's data byte, then start unit 2:
+    def lose_first_data_byte_at_unit_0():
+        seen = {"done": False}
+
+        def corrupt(chain, hop, sym):
+            if hop == 0 and sym & 0x80 and not seen["done"]:
+                seen["done"] = True
+                return None
+            return sym
+        return corrupt
+
+    out = {}
+    for fw in ("v1-json", "v1"):
+        vest = VirtualVest({0: 4}, firmware=fw, corrupt=lose_first_data_byte_at_unit_0())
+        vest.receive_chain(0, bytes((0x01, 0x80 | (5 << 3))), 0.0)  # start unit 0, data byte lost
+        assert vest.unit(0, 0).armed
+        vest.receive_chain(0, bytes(((2 << 1) | 1, 0x80 | (9 << 3) | 4)), 0.01)  # start unit 2
+        out[fw] = (vest.unit(0, 0), vest.unit(0, 2))
+    # study units: unit 0 stays armed, eats unit 2's data byte; unit 2 stays armed
+    assert out["v1-json"][0].running and out["v1-json"][0].duty == 9 and out["v1-json"][1].armed
+    # later units: unit 0 was cleared by the address byte; unit 2 runs
+    assert not out["v1"][0].running and out["v1"][1].running and out["v1"][1].duty == 9
 
 
 @settings(max_examples=40, deadline=None)

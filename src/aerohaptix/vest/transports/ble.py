@@ -32,15 +32,17 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from aerohaptix.protocol import (
     BLE_CHARACTERISTIC_UUID,
     BLE_DEFAULT_NAME,
+    BLE_JSON_MAX_OBJECTS,
     BLE_JSON_NAME,
     BLE_JSON_PER_CHAIN,
+    BLE_JSON_SERVICE_UUID,
     BLE_PER_WRITE_DEFAULT,
     BLE_PROTOCOLS,
     BLE_SERVICE_UUID,
@@ -241,8 +243,12 @@ class BleTransport(Transport):
     Find the unit by ``address`` (connect straight to it) or else by advertised
     ``name`` or ``service_uuid`` (either matches; the default name is the chosen
     firmware's: ``QT Py ESP32-S3`` for ``protocol="slots"``, ``FEATHER_ESP32`` for
-    ``"json"``). ``per_write`` (1..20) real commands go in each 60-byte write
-    (slots); with ``"json"`` each command is its own write, a stop two. With ``reconnect`` a lost link is retried
+    ``"json"``; the default ``service_uuid`` is the firmware's too: ``...0599`` for slots,
+    ``...0597`` for JSON). ``per_write`` (1..20) real commands go in each 60-byte write
+    (slots); with ``"json"`` each command is its own write, a stop two, unless
+    ``json_per_write`` (1..7) packs that many objects per write (newline-separated; the
+    firmware executes at most 7). ``keep_on``: ``(chain, address)`` of units that
+    :meth:`close` leaves on under ``"json"`` (the power converters, as the study did). With ``reconnect`` a lost link is retried
     with exponential back-off between ``backoff = (first, max)`` seconds and the
     current state restored; without it the first loss makes :meth:`send` raise.
     ``client_factory(target, disconnected_callback)`` and ``scanner`` replace
@@ -259,7 +265,7 @@ class BleTransport(Transport):
         name: str | None = _AUTO_NAME,
         address: str | None = None,
         protocol: str = "slots",
-        service_uuid: str | None = BLE_SERVICE_UUID,
+        service_uuid: str | None = _AUTO_NAME,
         characteristic_uuid: str = BLE_CHARACTERISTIC_UUID,
         per_write: int = BLE_PER_WRITE_DEFAULT,
         reconnect: bool = True,
@@ -270,11 +276,20 @@ class BleTransport(Transport):
         close_timeout: float = 2.0,
         client_factory: ClientFactory | None = None,
         scanner: Scanner | None = None,
+        json_per_write: int = 1,
+        keep_on: Iterable[tuple[int, int]] = (),
     ) -> None:
         if protocol not in BLE_PROTOCOLS:
             raise ValueError(f"protocol must be one of {', '.join(BLE_PROTOCOLS)}, got {protocol!r}")
         if name is _AUTO_NAME:
             name = BLE_JSON_NAME if protocol == "json" else BLE_DEFAULT_NAME
+        if service_uuid is _AUTO_NAME:
+            service_uuid = BLE_JSON_SERVICE_UUID if protocol == "json" else BLE_SERVICE_UUID
+        if type(json_per_write) is not int or not 1 <= json_per_write <= BLE_JSON_MAX_OBJECTS:
+            raise ValueError(f"json_per_write must be an integer in 1..{BLE_JSON_MAX_OBJECTS}, got {json_per_write!r}")
+        self.json_per_write = json_per_write
+        self.keep_on = frozenset((int(c), int(a)) for c, a in keep_on)
+        """Units close() leaves on with the JSON protocol (the study's power converters were never stopped)."""
         if name is None and address is None and service_uuid is None:
             raise ValueError("BleTransport needs a name, an address or a service_uuid to find the vest")
         for label, value in (("name", name), ("address", address), ("service_uuid", service_uuid)):
@@ -433,6 +448,7 @@ class BleTransport(Transport):
             for c in cmds:
                 key = (c.chain, c.address)
                 self._wanted[key] = c
+                self._pending.pop(key, None)  # the newest command goes to the back: order as sent
                 self._pending[key] = c
                 if c.start:
                     self._started.add(key)
@@ -461,6 +477,8 @@ class BleTransport(Transport):
             return
         with self._lock:
             for key in self._started:
+                if self.protocol == "json" and (key in self.keep_on or not self._wanted[key].start):
+                    continue  # JSON: a stop only to what still runs (each is two writes); converters stay on
                 stop = BleCommand(key[0], key[1], False)
                 self._wanted[key] = stop
                 self._pending[key] = stop
@@ -641,9 +659,12 @@ class BleTransport(Transport):
             if not self._pending:
                 return []
             items = list(self._pending.items())
-            stops = [kv for kv in items if not kv[1].start]
-            starts = [kv for kv in items if kv[1].start]
-            chosen = (stops + starts)[: self.per_write]
+            if self.protocol == "json":  # the order they were sent in, as the study's host wrote them
+                chosen = items[: self.per_write]
+            else:
+                stops = [kv for kv in items if not kv[1].start]
+                starts = [kv for kv in items if kv[1].start]
+                chosen = (stops + starts)[: self.per_write]
             for key, _ in chosen:
                 del self._pending[key]
             self._in_flight = len(chosen)
@@ -738,8 +759,8 @@ class BleTransport(Transport):
         try:
             if not client.is_connected:
                 raise ConnectionError("device not connected")
-            if self.protocol == "json":
-                frames = encode_ble_json(batch)  # one object per write, each stop twice
+            if self.protocol == "json":  # one object per write (or json_per_write), each stop twice
+                frames = encode_ble_json(batch, self.json_per_write)
             else:
                 frames = encode_ble(batch, self.per_write)
             for frame in frames:
@@ -747,6 +768,7 @@ class BleTransport(Transport):
                     client.write_gatt_char(self.characteristic_uuid, frame, response=True),
                     self.write_timeout,
                 )
+                self._log_write(self.protocol, frame)
                 with self._lock:
                     self._frames += 1
         except Exception as err:  # noqa: BLE001 - any failure means: reconnect and retry

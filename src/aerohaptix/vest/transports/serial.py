@@ -210,6 +210,7 @@ class SerialTransport(Transport):
         if n is not None and n != len(data):
             raise TransportError("serial", f"short write to {self.port}: {n} of {len(data)} bytes")
         self.bytes_written += len(data)
+        self._log_write("chain" if self.mode == "chain" else "slots", data)
 
     def close(self) -> None:
         """Stop every unit ever started (``close_repeats`` times), then close the port.

@@ -4,8 +4,10 @@ The emulator follows the unit firmware's five rules byte for byte (see
 ``docs/vest.md``):
 
 1. a byte with wrong (even) parity is dropped silently;
-2. an address byte with address != 0 clears a pending start and is sent on with
-   the address decreased by one (parity recomputed);
+2. an address byte with address != 0 is sent on with the address decreased by one
+   (parity recomputed); it clears a pending start where the firmware profile says
+   so (``address_clears_pending``: the units since ed6a47d do, the study's
+   ``receive_main.c`` at 84488ab does not);
 3. an address byte with address 0 is for this unit: stop switches the motor off
    (and clears a pending start), start arms the unit;
 4. a data byte reaching a unit that is not armed is sent on unchanged;
@@ -13,8 +15,11 @@ The emulator follows the unit firmware's five rules byte for byte (see
    and disarms.
 
 Timing: each chain is its own 115200-baud 8E1 UART line (11 bit-times,
-:data:`~aerohaptix.protocol.BYTE_TIME_S` per byte), all chains in parallel. The
-control unit queues each chain's bytes behind what is still on that line. A unit
+:data:`~aerohaptix.protocol.BYTE_TIME_S` per byte). The control unit writes the
+chains one after another (``sequential_chains`` of the profile: it bit-bangs them
+with EspSoftwareSerial, interrupts off, so a command's bytes start when the
+previous command's are out, whatever the chain); raw chain input
+(:meth:`VirtualVest.receive_chain`, a USB adapter per chain) runs per line. A unit
 acts on (and forwards) a byte only once it has received it whole, plus a
 per-hop processing delay :data:`HOP_PROCESSING_S`. Time is simulated: nothing
 sleeps, the caller says when bytes arrive.
@@ -46,6 +51,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from aerohaptix.protocol import (
+    BLE_JSON_MAX_OBJECTS,
     BLE_PER_WRITE_DEFAULT,
     BLE_PROTOCOLS,
     BLE_SLOT_SIZE,
@@ -57,7 +63,7 @@ from aerohaptix.protocol import (
     ChainCommand,
     FirmwareProfile,
     ProtocolError,
-    decode_ble_json,
+    decode_ble_json_write,
     encode_ble,
     encode_ble_json,
     firmware_profile,
@@ -164,6 +170,8 @@ class EmulatorReport:
     commands: tuple[CommandReport, ...]
     rejected: str | None = None
     dropped_bytes: int = 0
+    notes: tuple[str, ...] = ()
+    """What the control unit did that was not a plain command (the JSON firmware's garbage rules)."""
 
     @property
     def events(self) -> list[UnitEvent]:
@@ -197,6 +205,7 @@ class EmulatorReport:
             commands=tuple(c for r in reports for c in r.commands),
             rejected=rejected,
             dropped_bytes=sum(r.dropped_bytes for r in reports),
+            notes=tuple(n for r in reports for n in r.notes),
         )
 
 
@@ -267,7 +276,7 @@ class VirtualVest:
             if chains is not None:
                 raise ValueError("chains= is only for an int units_per_chain")
         elif isinstance(units_per_chain, int | np.integer):
-            ids = range(self.firmware.max_chains) if chains is None else chains
+            ids = range(MAX_CHAIN + 1) if chains is None else chains
             counts = {int(c): int(units_per_chain) for c in ids}
         else:
             if chains is not None:
@@ -296,7 +305,8 @@ class VirtualVest:
             self._rand: Callable[[], float] = seed.random
         else:
             self._rand = random.Random(seed).random
-        self._line_busy: dict[int, float] = {}
+        self._line_busy: dict[int, float] = {}  # by chain, or -1: the control unit (sequential)
+        self._sequential = bool(self.firmware.sequential_chains)
         self.now = 0.0
         """The latest input time seen; inputs may not go back before it."""
         self._lock = threading.RLock()  # re-entrant: a signal handler may send mid-send
@@ -399,24 +409,44 @@ class VirtualVest:
             return _emulator_report(t, tuple(reports), None, dropped)
 
     def receive_ble_json(self, payload: bytes, t: float | None = None) -> EmulatorReport:
-        """The JSON-firmware control unit receives one BLE write (one JSON object) at ``t``.
+        """The study's JSON control unit (VibraForge 84488ab) receives one BLE write at ``t``.
 
-        ``{"addr": id, "mode": m, "duty": d, "freq": f, "wave": w}``: unit ``id % 30``
-        of chain ``id // 30`` is started with duty ``d`` and frequency index
-        ``f << 1 | w`` (``mode`` 1) or stopped (``mode`` 0). A write that is not
-        exactly such an object is rejected whole (``report.rejected`` says why).
+        Byte for byte as that firmware does (:func:`~aerohaptix.protocol.decode_ble_json_write`):
+        up to 7 newline-separated objects, the rest dropped; each object's bytes written
+        to chain ``addr // 30``, one object after the other; a piece that is not a JSON
+        object becomes a stop to id 0 and an ``addr`` outside 0..255 writes nothing
+        (``report.notes`` says so). Bytes for a chain without units are lost.
         """
         data = bytes(payload)
         with self._lock:
             t = self._advance(t)
-            try:
-                cmd = decode_ble_json(data)
-            except ProtocolError as err:
-                return EmulatorReport(t, (), rejected=str(err))
-            wire = cmd.to_chain().wire
+            actions = decode_ble_json_write(data)
+            items: list[tuple[int, BleCommand, bytes]] = []
+            notes: list[str] = []
             reports: list[CommandReport] = []
-            dropped = self._dispatch([(cmd.chain, cmd, wire)], t, reports)
-            return _emulator_report(t, tuple(reports), None, dropped)
+            fed: list[tuple[int, BleCommand, bytes]] = []
+            dropped = 0
+            for act in actions:
+                if act.note is not None:
+                    notes.append(f"{act.text[:60]!r}: {act.note}")
+                if not act.wire:
+                    continue
+                if act.command is None:  # not a well-formed command: its bytes through the byte engine
+                    if items:
+                        dropped += self._dispatch(items, t, reports)
+                        items = []
+                    rep, d = self._send_bytes(act.chain, None, act.wire, t)
+                    reports.append(rep)
+                    dropped += d
+                    continue
+                items.append((act.chain, act.command, act.wire))
+                fed.append(items[-1])
+            if self.watchdog_s is not None and fed:
+                self._feed_watchdog(fed, t)
+            if items:
+                dropped += self._dispatch(items, t, reports)
+            rejected = None if actions else "empty write: nothing to execute"
+            return EmulatorReport(t, tuple(reports), rejected, dropped, tuple(notes))
 
     def _receive_write(
         self, items: Sequence[tuple[int, BleCommand, bytes]], t: float, reports: list[CommandReport]
@@ -452,7 +482,7 @@ class VirtualVest:
             reports: list[CommandReport] = []
             dropped = 0
             for cmd, part in _group_chain_bytes(raw):
-                rep, d = self._send_bytes(int(chain), cmd, part, t)
+                rep, d = self._send_bytes(int(chain), cmd, part, t, via_cu=False)
                 reports.append(rep)
                 dropped += d
             return EmulatorReport(t, tuple(reports), None, dropped)
@@ -549,6 +579,7 @@ class VirtualVest:
         p = self.hop_processing_s
         chains = self._chains
         line_busy = self._line_busy
+        seq = self._sequential
         closed_form = not (self.byte_level or self.faults)
         dropped = 0
         for chain, cmd, wire in items:
@@ -559,9 +590,10 @@ class VirtualVest:
                 dropped += d
                 closed_form = not (self.byte_level or self.faults)
                 continue
-            busy = line_busy.get(chain, 0.0)
+            lk = -1 if seq else chain
+            busy = line_busy.get(lk, 0.0)
             s = t if t > busy else busy
-            line_busy[chain] = s + B * len(wire)
+            line_busy[lk] = s + B * len(wire)
             a = cmd.address
             events: tuple[UnitEvent, ...] = ()
             if a < ch.n:
@@ -596,13 +628,19 @@ class VirtualVest:
         cmd: BleCommand | ChainCommand | None,
         wire: bytes,
         t: float,
+        via_cu: bool = True,
     ) -> tuple[CommandReport, int]:
-        """Byte-level engine: every byte through every hop, with faults."""
+        """Byte-level engine: every byte through every hop, with faults.
+
+        ``via_cu``: the bytes come from the control unit (which writes the chains one
+        after another when the profile says so), not from an adapter on this line.
+        """
         B = BYTE_TIME_S
         p = self.hop_processing_s
-        busy = self._line_busy.get(chain, 0.0)
+        lk = -1 if via_cu and self._sequential else chain
+        busy = self._line_busy.get(lk, 0.0)
         s = t if t > busy else busy
-        self._line_busy[chain] = s + B * len(wire)
+        self._line_busy[lk] = s + B * len(wire)
         ch = self._chains.get(chain)
         if ch is None:
             return CommandReport(chain, cmd, wire, t, s, ()), 0
@@ -613,6 +651,7 @@ class VirtualVest:
         corrupt = self.corrupt
         per, plost = self.parity_error_rate, self.loss_rate
         rand = self._rand
+        clears = self.firmware.address_clears_pending
         running, duty, freq, armed, txb = ch.running, ch.duty, ch.freq, ch.armed, ch.tx_busy
         for k in range(ch.n):
             out = []
@@ -644,7 +683,7 @@ class VirtualVest:
                     fwd = byte  # rule 4
                 else:
                     if byte >> 1:  # rule 2
-                        if armed[k]:
+                        if armed[k] and clears:
                             armed[k] = False
                             ch.armed_count -= 1
                             events.append(UnitEvent(chain, k, ta, ch.state(k), "clear"))
@@ -702,7 +741,8 @@ _STATES: tuple[UnitState, ...] = tuple(
 
 _CR_SET = tuple(CommandReport.__dict__[f].__set__ for f in
                 ("chain", "command", "data", "received_at", "sent_at", "events"))
-_ER_SET = tuple(EmulatorReport.__dict__[f].__set__ for f in ("t", "commands", "rejected", "dropped_bytes"))
+_ER_SET = tuple(EmulatorReport.__dict__[f].__set__ for f in ("t", "commands", "rejected", "dropped_bytes",
+                                                             "notes"))
 
 
 def _command_report(
@@ -726,11 +766,12 @@ def _emulator_report(
 ) -> EmulatorReport:
     """``EmulatorReport(...)`` without the frozen dataclass's ``__init__``."""
     r = _object_new(EmulatorReport)
-    s0, s1, s2, s3 = _ER_SET
+    s0, s1, s2, s3, s4 = _ER_SET
     s0(r, t)
     s1(r, commands)
     s2(r, rejected)
     s3(r, dropped_bytes)
+    s4(r, ())
     return r
 
 
@@ -883,12 +924,16 @@ class VirtualTransport(Transport):
         clock: Callable[[], float] | None = None,
         history: int = 256,
         protocol: str = "slots",
+        json_per_write: int = 1,
     ) -> None:
         if mode not in ("ble", "chain"):
             raise ValueError(f"mode must be 'ble' or 'chain', got {mode!r}")
         if protocol not in BLE_PROTOCOLS:
             raise ValueError(f"protocol must be one of {', '.join(BLE_PROTOCOLS)}, got {protocol!r}")
         self.protocol = protocol
+        if type(json_per_write) is not int or not 1 <= json_per_write <= BLE_JSON_MAX_OBJECTS:
+            raise ValueError(f"json_per_write must be an integer in 1..{BLE_JSON_MAX_OBJECTS}, got {json_per_write!r}")
+        self.json_per_write = json_per_write
         if not 0.0 <= float(ble_latency_s) < 10.0:
             raise ValueError(f"ble_latency_s must be in 0..10 s, got {ble_latency_s!r}")
         if isinstance(per_write, bool) or not isinstance(per_write, int) or not 1 <= per_write <= 20:
@@ -962,16 +1007,20 @@ class VirtualTransport(Transport):
         with self._lock:
             now = max(float(self.clock()), self.vest.now if self.mode == "chain" else 0.0)
             vest = self.vest
+            log = self.wire_log
             if self.mode == "ble" and self.protocol == "json":
                 reports = []
-                for payload in encode_ble_json(commands):  # one write per object
+                for payload in encode_ble_json(commands, self.json_per_write):
                     w = max(now, self._radio_free_at)
                     self._radio_free_at = w + self.ble_write_interval_s
                     arrival = max(w + self.ble_latency_s, self.vest.now)
+                    if log is not None:
+                        log.write(self.name, "json", payload, w)
                     reports.append(self.vest.receive_ble_json(payload, arrival))
                 report = EmulatorReport.merge(now, reports)
             elif (
                 self.mode == "ble"
+                and log is None
                 and getattr(vest.receive_ble, "__func__", None) is _RECEIVE_BLE
                 and type(self.per_write) is int
                 and 1 <= self.per_write <= BLE_SLOTS
@@ -998,18 +1047,20 @@ class VirtualTransport(Transport):
                     w = max(now, self._radio_free_at)
                     self._radio_free_at = w + self.ble_write_interval_s
                     arrival = max(w + self.ble_latency_s, self.vest.now)
+                    if log is not None:
+                        log.write(self.name, "slots", frame, w)
                     reports.append(self.vest.receive_ble(frame, arrival))
                 report = EmulatorReport.merge(now, reports)
             else:
                 per_chain: dict[int, list[BleCommand]] = {}
                 for c in commands:
                     per_chain.setdefault(c.chain, []).append(c)
-                reports = [
-                    self.vest.receive_chain(
-                        chain, b"".join(c.to_chain().wire for c in cmds), now
-                    )
-                    for chain, cmds in per_chain.items()
-                ]
+                reports = []
+                for chain, cmds in per_chain.items():
+                    raw = b"".join(c.to_chain().wire for c in cmds)
+                    if log is not None:
+                        log.write(self.name, "chain", raw, now)
+                    reports.append(self.vest.receive_chain(chain, raw, now))
                 report = EmulatorReport.merge(now, reports)
             self.last_report = report
             self.reports.append(report)
