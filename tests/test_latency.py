@@ -44,8 +44,10 @@ def test_unit_latencies_grow_with_address():
 def test_full_update_orders():
     cmp = compare_orders(LAYOUT)
     assert cmp.naive.writes == cmp.optimised.writes == 4
-    assert cmp.optimised.worst_s < cmp.naive.worst_s and cmp.improvement_s > 0
-    assert cmp.optimised.worst_wire_s < cmp.naive.worst_wire_s
+    assert cmp.optimised.worst_s <= cmp.naive.worst_s and cmp.improvement_s >= 0
+    assert cmp.optimised.worst_wire_s <= cmp.naive.worst_wire_s
+    ideal = compare_orders(builtin_layout("ideal-32"))
+    assert ideal.optimised.worst_s < ideal.naive.worst_s
     assert set(cmp.naive.per_chain_s) == set(LAYOUT.chains())
     assert cmp.naive.worst_s == max(cmp.naive.per_chain_s.values())
     # four serialised BLE writes dominate a 32-actuator update
@@ -94,3 +96,24 @@ def test_the_json_firmware_takes_a_write_per_command_and_is_the_authors_vests_de
     assert latency_budget(builtin_layout("ideal-32")).full_update.protocol == "slots"
     with pytest.raises(ValueError, match="protocol"):
         full_update_latency(LAYOUT, protocol="morse")
+
+
+def test_the_control_unit_writes_the_chains_one_after_another():
+    """Issue 19: every published control unit bit-bangs its chains in turn (EspSoftwareSerial)."""
+    from aerohaptix.vest.latency import chains_in_parallel
+
+    ideal = builtin_layout("ideal-32")
+    seq = full_update_latency(ideal)
+    par = chains_in_parallel(ideal)
+    # farthest-first on ideal-32: 2.7 ms on the chains one after another, not the 1.35 ms in parallel
+    assert seq.worst_wire_s == pytest.approx(2.689e-3, abs=2e-6)
+    assert par.worst_wire_s == pytest.approx(1.352e-3, abs=2e-6)
+    # a write's 8 commands for 4 chains: the 8th goes out after 7 others' bytes
+    assert seq.worst_wire_s > par.worst_wire_s + 6 * 2 * BYTE_TIME_S
+    # JSON batching: 7 objects a write instead of one, executed in turn
+    batched = full_update_latency(LAYOUT, protocol="json", json_per_write=7, order="naive")
+    single = full_update_latency(LAYOUT, protocol="json", order="naive")
+    assert batched.writes == 5 and single.writes == 32
+    assert batched.worst_s < single.worst_s / 5
+    budget = latency_budget(LAYOUT, json_per_write=7)
+    assert budget.full_update.writes == 5 and "A4" in budget.rows[-1].source

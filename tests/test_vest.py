@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from aerohaptix.protocol import BYTE_TIME_S, BleCommand, encode_ble
 from aerohaptix.vest import (
+    Layout,
     LevelError,
     Transport,
     TransportError,
@@ -30,7 +31,10 @@ from aerohaptix.vest import (
 )
 from aerohaptix.vest.latency import full_update_latency
 
-LAYOUT = builtin_layout()
+# the authors' vest behind a slots control unit: the generic vest semantics (stop-all at open and
+# close, keep-alive, farthest-first); the study's JSON firmware's own rules are tested below
+LAYOUT = Layout.from_dict({**builtin_layout().to_dict(), "firmware": "v1"})
+STUDY = builtin_layout()
 N = len(LAYOUT)
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
@@ -356,7 +360,7 @@ _CHILD = textwrap.dedent(
                 print(f"{c.chain} {c.address} {int(c.start)} {c.duty}", flush=True)
 
     layout = builtin_layout()
-    vest = Vest(layout, Log(), keepalive_hz=0)
+    vest = Vest(layout, Log(), keepalive_hz=0, firmware="v1")  # slots: converters stopped too
     vest.set(np.full(len(layout), 7))
     print("ready", flush=True)
     if sys.argv[1] == "wait":
@@ -565,7 +569,7 @@ _CHILD_TERM_IN_CLOSE = textwrap.dedent(
 
     layout = builtin_layout()
     tr = Log()
-    vest = Vest(layout, tr, keepalive_hz=0)
+    vest = Vest(layout, tr, keepalive_hz=0, firmware="v1")
     vest.set(np.full(len(layout), 7))
     tr.closing = True
     vest.close()
@@ -697,3 +701,45 @@ def test_a_new_or_retuned_default_frequency_restarts_the_running_actuators():
         assert vest.set({a.id: 5, b.id: 6}) == [BleCommand(a.chain, a.address, True, 5, 6)]
         assert emu.unit(a.chain, a.address) == (True, 5, 6, False)
         assert vest.set({a.id: 5, b.id: 6}) == []
+
+
+# --------------------------------------------------------------------------- the study's JSON firmware
+
+
+def _study_vest(**kw):
+    clock = [0.0]
+    emu = VirtualVest.from_layout(STUDY)
+    tr = VirtualTransport(emu, clock=lambda: clock[0], protocol="json")
+    kw.setdefault("install_signal_handlers", False)
+    return Vest(STUDY, tr, **kw), emu, tr, clock
+
+
+def test_study_vest_writes_what_the_study_host_wrote():
+    vest, emu, tr, clock = _study_vest()
+    assert vest.keepalive_hz == 0 and vest.order == "naive" and vest.changes_only
+    with vest:
+        first = list(tr.reports)
+        # at open: the four converters once (ids 0, 30, 120, 150; duty 1, freq 3, wave 1), no stop-all
+        assert [c.command for r in first for c in r.commands] == list(STUDY.startup)
+        a, b = STUDY.actuators[0], STUDY.actuators[20]
+        clock[0] = 1.0
+        assert vest.set({a.id: 5, b.id: 9}, freq=4) == [
+            BleCommand(a.chain, a.address, True, 5, 4), BleCommand(b.chain, b.address, True, 9, 4)]
+        clock[0] = 2.0
+        assert vest.set({a.id: 5, b.id: 9}, freq=4) == []  # no change, nothing written
+        assert vest.set({a.id: 0, b.id: 9}, freq=4) == [BleCommand(a.chain, a.address, False)]
+        assert len(tr.last_report.commands) == 2  # the stop written twice
+    # close: a stop to what still runs (twice), converters left on as the study left them
+    assert [(c.chain, c.command.address) for c in tr.last_report.commands] == [(b.chain, b.address)] * 2
+    assert {k for k in emu.running()} == {(c.chain, c.address) for c in STUDY.startup}
+
+
+def test_study_vest_still_stops_everything_on_a_signal_or_stop_all():
+    vest, emu, tr, clock = _study_vest()
+    with vest:
+        vest.set(np.full(N, 7))
+        vest.stop_all()
+        assert all(not emu.unit(a.chain, a.address).running for a in STUDY.actuators)
+        vest.set(np.full(N, 7))
+        vest._emergency_stop()
+        assert all(not emu.unit(a.chain, a.address).running for a in STUDY.actuators)

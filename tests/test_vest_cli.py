@@ -96,7 +96,7 @@ def test_scan_lists_devices(monkeypatch):
 def test_latency_per_write_reaches_the_budget_too():
     import json
 
-    r = _run("latency", "--per-write", "20", "--ble-protocol", "slots", "--json")
+    r = _run("latency", "--per-write", "20", "--firmware", "v1", "--json")
     assert r.exit_code == 0, r.output
     out = json.loads(r.output)
     assert out["budget"]["full_update"]["writes"] == 2 and out["full_update"]["optimised"]["writes"] == 2
@@ -111,8 +111,12 @@ def test_latency_models_the_layouts_firmware_unless_told_otherwise():
     assert out["protocol"] == "json" and out["firmware"] == "v1-json"
     assert out["full_update"]["optimised"]["writes"] == 32
     assert "json protocol" in _run("latency").output
-    slots = json.loads(_run("latency", "--json", "--ble-protocol", "slots").output)
+    slots = json.loads(_run("latency", "--json", "--firmware", "v1").output)
     assert slots["protocol"] == "slots" and slots["full_update"]["optimised"]["writes"] == 4
+    # the lab's published slots firmware cannot address chains 4 and 5: refused, one line
+    r = _run("latency", "--ble-protocol", "slots")
+    assert r.exit_code == 2 and "chains 4, 5" in r.output and "v1-toolkit" in r.output
+    assert len(r.output.strip().splitlines()) == 1
     assert json.loads(_run("latency", "--json", "--layout", "ideal-32").output)["protocol"] == "slots"
     bad = _run("latency", "--ble-protocol", "morse")
     assert bad.exit_code == 2 and "--ble-protocol" in bad.output
@@ -149,13 +153,15 @@ def test_test_command_addresses_exactly_the_authors_ids(monkeypatch):
     tested = [a for a in started if a not in converters]
     assert tested == _authors_ids()  # every id once, in the authors' file order
     stops = [w["addr"] for w in writes if w["mode"] == 0]
-    assert set(stops) == set(_authors_ids()) | set(converters)
+    assert set(stops) == set(_authors_ids())  # the converters are left on, as the study left them
     for gid in _authors_ids():  # each test stop is written twice in a row, as the study's host did
         assert any(stops[i] == stops[i + 1] == gid for i in range(len(stops) - 1))
 
 
 def test_ble_protocol_option():
-    r = _run("test", "--duration", "0", "--ble-protocol", "slots")
+    r = _run("test", "--duration", "0", "--ble-protocol", "slots")  # the toolkit's 4-chain control unit
+    assert r.exit_code == 2 and "chains 4, 5" in r.output, r.output
+    r = _run("test", "--duration", "0", "--layout", "ideal-32", "--ble-protocol", "slots")
     assert r.exit_code == 0 and "all 32 actuators ran" in r.output, r.output
     r = _run("test", "--duration", "0", "--layout", "ideal-32", "--ble-protocol", "json")
     assert r.exit_code == 0 and "all 32 actuators ran" in r.output, r.output

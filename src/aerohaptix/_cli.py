@@ -44,7 +44,9 @@ __all__ = [
     "json_option",
     "layout_option",
     "one_line",
+    "json_batch_option",
     "open_transport",
+    "open_vest",
     "operator_seed_option",
     "out_option",
     "port_option",
@@ -58,6 +60,7 @@ __all__ = [
     "serial_mode_option",
     "set_background_compile",
     "transport_option",
+    "wire_log_option",
 ]
 
 TRANSPORTS = ("virtual", "ble", "serial")
@@ -78,6 +81,8 @@ SHARED_OPTIONS: dict[str, tuple[str, ...]] = {
     "ble_name": ("--ble-name",),
     "ble_address": ("--ble-address",),
     "ble_protocol": ("--ble-protocol",),
+    "wire_log": ("--wire-log",),
+    "json_batch": ("--json-batch",),
     "preset": ("--preset",),
 }
 """Python parameter name -> the flags every command spells it with (tests check this)."""
@@ -295,31 +300,62 @@ def open_transport(
 ) -> Any:
     """The vest transport the shared options describe (checked; errors name the option).
 
-    ``ble_protocol`` (json or slots; default the layout's firmware profile's) is what
-    the virtual vest and the Bluetooth LE transport speak.
+    The transport :func:`aerohaptix.vest.opening.open_vest` would build (the profile
+    ``ble_protocol`` selects, the layout refused if that board cannot address it); prefer
+    :func:`open_vest`, which also opens the vest with the profile's host behaviour.
     """
+    from aerohaptix.vest.opening import check_board, select_profile, vest_transport
+
     check_choice("--transport", kind, TRANSPORTS)
     check_choice("--serial-mode", serial_mode, SERIAL_MODES)
-    protocol = resolve_ble_protocol(layout, ble_protocol)
-    from aerohaptix.vest.transports.base import make_transport
-
-    if kind == "virtual":
-        from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
-
-        vest = VirtualVest.from_layout(layout)
-        if clock is not None:
-            return VirtualTransport(vest, clock=clock, protocol=protocol)
-        return VirtualTransport(vest, protocol=protocol)
-    if kind == "ble":
-        options: dict[str, str] = {"protocol": protocol}
-        if ble_name:
-            options["name"] = ble_name
-        if ble_address:
-            options["address"] = ble_address
-        return make_transport("ble", **options)
-    if not port:
+    if ble_protocol is not None:
+        resolve_ble_protocol(layout, ble_protocol)
+    profile = select_profile(layout, ble_protocol, kind)
+    check_board(layout, profile)
+    if kind == "serial" and not port:
         raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
-    return make_transport("serial", port=port, mode=serial_mode, chain=chain)
+    return vest_transport(kind, layout, profile, port=port, ble_name=ble_name, ble_address=ble_address,
+                          serial_mode=serial_mode, chain=chain, clock=clock)
+
+
+def open_vest(
+    kind: str,
+    layout: Any,
+    *,
+    port: str | None = None,
+    ble_name: str | None = None,
+    ble_address: str | None = None,
+    serial_mode: str = "chain",
+    chain: int = 0,
+    ble_protocol: str | None = None,
+    wire_log: str | None = None,
+    json_batch: int = 1,
+    **options: Any,
+) -> Any:
+    """:func:`aerohaptix.vest.opening.open_vest` with the shared options checked (errors name the option)."""
+    from aerohaptix.vest.opening import open_vest as _open
+
+    check_choice("--transport", kind, TRANSPORTS)
+    check_choice("--serial-mode", serial_mode, SERIAL_MODES)
+    if ble_protocol is not None:
+        resolve_ble_protocol(layout, ble_protocol)
+    if kind == "serial" and not port:
+        raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
+    return _open(layout, kind, port=port, ble_name=ble_name, ble_address=ble_address, serial_mode=serial_mode,
+                 chain=chain, ble_protocol=ble_protocol, wire_log=wire_log, json_batch=json_batch, **options)
+
+
+def wire_log_option() -> Any:
+    """``--wire-log FILE``: one JSON line per write the host makes to the vest."""
+    return typer.Option("--wire-log", help="Record every write to the vest in FILE, one JSON line each: "
+                        "t, transport, protocol (json/slots/chain), payload (hex), text (JSON). "
+                        "An existing file is refused.")
+
+
+def json_batch_option() -> Any:
+    """``--json-batch N``: JSON objects per write (the study's firmware executes up to 7)."""
+    return typer.Option("--json-batch", min=1, max=7, help="JSON firmware: objects per BLE write, 1..7 "
+                        "(default 1, as the study flew; the firmware executes at most 7 and drops the rest).")
 
 
 def set_background_compile() -> None:

@@ -747,9 +747,8 @@ FIRMWARE_V1_TOOLKIT = FirmwareProfile(
     duty_fraction=FIRMWARE_V1.duty_fraction,
     max_units_per_chain=20,
     max_chains=4,
-    board="the toolkit's slots control unit (VibraForge 8f9d421 BLE_peripheral_QTPyS3.ino / "
-          "BLE_peripheral_ESP32V2.ino): `EspSoftwareSerial::UART serial_group[4]` indexed by the "
-          "unbounded 4-bit chain field, so chains 4..15 write past the array",
+    board="the toolkit's slots control unit, VibraForge 8f9d421 BLE_peripheral_QTPyS3.ino and "
+          "BLE_peripheral_ESP32V2.ino: serial_group[4] indexed by the unbounded chain field",
     doc="v1 units behind the lab's published slots control-unit firmware (QT Py ESP32-S3): chains 0..3.",
 )
 

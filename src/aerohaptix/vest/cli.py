@@ -19,18 +19,19 @@ from aerohaptix._cli import (
     ble_name_option,
     ble_protocol_option,
     chain_option,
+    json_batch_option,
     json_option,
     layout_option,
     port_option,
     print_json,
-    resolve_ble_protocol,
     serial_mode_option,
     transport_option,
+    wire_log_option,
 )
 
 if TYPE_CHECKING:
     from aerohaptix.vest.layout import Layout
-    from aerohaptix.vest.transports.base import Transport
+    from aerohaptix.vest.vest import Vest
 
 __all__ = ["app", "parse_assignments"]
 
@@ -103,14 +104,22 @@ class _SimClock:
 
 
 def _open_target(
-    layout: str, kind: str, **options: Any
-) -> tuple[Layout, _SimClock, Transport]:
-    """The layout, a simulated clock (used by the virtual vest) and the transport."""
-    from aerohaptix._cli import open_transport
+    layout: str, kind: str, *, wall_clock: bool = False, **options: Any
+) -> tuple[Layout, _SimClock, Vest]:
+    """The layout, a simulated clock (the virtual vest's) and the open vest (``aerohaptix._cli.open_vest``).
+
+    A virtual vest runs on the simulated clock (or, ``wall_clock``, on its own: the
+    panel is live) with no keep-alive; a real one gets its firmware profile's.
+    """
+    from aerohaptix._cli import open_vest
 
     lay = _layout(layout)
-    clock = _SimClock()
-    return lay, clock, open_transport(kind, lay, clock=clock, **options)
+    sim = _SimClock()
+    if kind == "virtual":
+        options.setdefault("keepalive_hz", 0)
+        if not wall_clock:
+            options["clock"] = sim
+    return lay, sim, open_vest(kind, lay, **options)
 
 
 def _ms(s: float | None) -> str:
@@ -171,6 +180,8 @@ def test(
     duration: float = typer.Option(0.5, "--duration", min=0.0, help="Seconds per actuator."),
     freq: int = typer.Option(2, "--freq", min=0, max=7, help="Frequency index 0..7."),
     as_json: Annotated[bool, json_option("each actuator's check")] = False,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
+    json_batch: Annotated[int, json_batch_option()] = 1,
 ) -> None:
     """Vibrate each actuator in turn; on the virtual vest, check each unit ran and stopped."""
 
@@ -179,17 +190,18 @@ def test(
         from rich.table import Table
 
         from aerohaptix._cli import progress as progress_bar
-        from aerohaptix.vest.vest import Vest
 
-        lay, clock, tr = _open_target(
+        lay, clock, vest = _open_target(
             layout, transport, port=port, ble_name=ble_name, serial_mode=serial_mode, chain=chain,
-            ble_address=ble_address, ble_protocol=ble_protocol,
+            ble_address=ble_address, ble_protocol=ble_protocol, frequency=freq, wire_log=wire_log,
+            json_batch=json_batch,
         )
+        tr = vest.transport
         virtual = transport == "virtual"
         console = Console()
         rows = []
         failed = 0
-        with Vest(lay, tr, frequency=freq, keepalive_hz=0 if virtual else 2.0) as vest:
+        with vest:
             with progress_bar() as progress:
                 task = progress.add_task("actuators", total=len(lay))
                 for a in lay.actuators:
@@ -256,6 +268,8 @@ def set_levels(
         1.0, "--hold", min=0.0, help="Seconds to keep them on before everything stops."
     ),
     as_json: Annotated[bool, json_option("the commands sent and when each unit acted")] = False,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
+    json_batch: Annotated[int, json_batch_option()] = 1,
 ) -> None:
     """Set actuators by id for --hold seconds, then stop everything."""
 
@@ -263,18 +277,18 @@ def set_levels(
         from rich.console import Console
         from rich.table import Table
 
-        from aerohaptix.vest.vest import Vest
-
         if not (math.isfinite(hold) and 0.0 <= hold <= MAX_HOLD_S):
             raise ValueError(f"--hold: expected 0..{MAX_HOLD_S:g} seconds, got {hold:g}")
         values = parse_assignments(list(assignments or []))
-        lay, clock, tr = _open_target(
+        lay, clock, vest = _open_target(
             layout, transport, port=port, ble_name=ble_name, serial_mode=serial_mode, chain=chain,
-            ble_address=ble_address, ble_protocol=ble_protocol,
+            ble_address=ble_address, ble_protocol=ble_protocol, frequency=freq, wire_log=wire_log,
+            json_batch=json_batch,
         )
+        tr = vest.transport
         virtual = transport == "virtual"
         console = Console()
-        with Vest(lay, tr, frequency=freq, keepalive_hz=0 if virtual else 2.0) as vest:
+        with vest:
             clock.t = 1.0
             sent = vest.set(values)
             if virtual and as_json:
@@ -331,40 +345,60 @@ def set_levels(
 def latency(
     layout: Annotated[str, layout_option()] = "aerohaptix-32",
     firmware: str | None = typer.Option(
-        None, "--firmware", help="Firmware profile v1 or v2 (default: the layout's)."
+        None, "--firmware", help="Firmware profile v1, v1-json, v1-toolkit or v2 (default: the layout's, "
+        "or the one --ble-protocol selects)."
     ),
     per_write: int = typer.Option(10, "--per-write", min=1, max=20,
                                   help="Commands per BLE write (the slots protocol)."),
     ble_protocol: Annotated[str | None, ble_protocol_option()] = None,
+    json_batch: Annotated[int, json_batch_option()] = 1,
     as_json: Annotated[bool, json_option("the budget, the full-update orders and every unit")] = False,
 ) -> None:
-    """Emulated latency: single changes, a full update (naive vs farthest-first), the budget."""
+    """Emulated latency: single changes, a full update (naive vs farthest-first), the budget, the assumptions."""
 
     def run() -> None:
+        from dataclasses import asdict
+
         from rich.console import Console
         from rich.table import Table
 
         from aerohaptix.protocol import firmware_profile
         from aerohaptix.vest import latency as lat
+        from aerohaptix.vest.opening import check_board, select_profile
 
         lay = _layout(layout)
-        fw = firmware or lay.firmware
-        profile = firmware_profile(fw)  # validates the name
-        # the firmware's own protocol unless --ble-protocol says otherwise
-        proto = profile.ble_protocol if ble_protocol is None else resolve_ble_protocol(lay, ble_protocol)
+        if firmware is not None:
+            profile = firmware_profile(firmware)  # validates the name
+            if ble_protocol is not None and ble_protocol != profile.ble_protocol:
+                raise ValueError(f"--ble-protocol: firmware {profile.name} reads {profile.ble_protocol}, "
+                                 f"not {ble_protocol}")
+        else:
+            profile = select_profile(lay, ble_protocol)
+        check_board(lay, profile)
+        proto = profile.ble_protocol
+        if json_batch > 1 and proto != "json":
+            raise ValueError(f"--json-batch: only the JSON firmware batches; firmware {profile.name} reads slots")
+        opts = {"per_write": per_write, "protocol": proto, "json_per_write": json_batch, "firmware": profile}
         console = Console()
-        budget = lat.latency_budget(lay, firmware=fw, per_write=per_write, protocol=proto)
-        cmp = lat.compare_orders(lay, per_write=per_write, protocol=proto)
+        budget = lat.latency_budget(lay, **opts)
+        cmp = lat.compare_orders(lay, **opts)
+        order = "naive" if profile.changes_only else "farthest-first"
+        parallel = lat.chains_in_parallel(lay, order=order, **opts)
+        used = budget.full_update
+        assert used is not None
         if as_json:
-            from dataclasses import asdict
-
-            print_json({"layout": lay.name, "firmware": fw, "protocol": proto,
-                        "per_write": per_write if proto == "slots" else 1,
+            print_json({"layout": lay.name, "firmware": profile.name, "board": profile.board, "protocol": proto,
+                        "per_write": per_write if proto == "slots" else json_batch,
+                        "chains": "one after another",
                         "budget": asdict(budget), "full_update": asdict(cmp),
+                        "full_update_if_chains_were_parallel": asdict(parallel),
+                        "assumptions": lat.ASSUMPTIONS,
                         "units": [asdict(u) for u in lat.unit_latencies(lay)]})
             return
+        console.print(f"firmware {profile.name}: {profile.board}; {proto} protocol; chains written one after "
+                      "another (EspSoftwareSerial)")
         t = Table("stage", "this project (ms)", "paper (ms)", "source",
-                  title=f"End-to-end budget (layout {lay.name}, firmware {fw}, {proto} protocol)")
+                  title=f"End-to-end budget (layout {lay.name}, firmware {profile.name}, {proto} protocol)")
         for r in budget.rows:
             t.add_row(r.stage, _ms(r.value_s), _ms(r.paper_s), r.source)
         t.add_row("total: input + processing + BLE + 20-unit chain", _ms(budget.total_s),
@@ -383,12 +417,15 @@ def latency(
         verdict.append(f"chain under {budget.chain_limit_s * 1e3:.0f} ms: "
                        f"{'yes' if budget.chain_within_limit else 'NO'}")
         console.print("; ".join(verdict))
-        per = f"{per_write} per BLE write" if proto == "slots" else "one JSON object per BLE write"
+        per = (f"{per_write} per BLE write" if proto == "slots"
+               else f"{json_batch} JSON object{'s' if json_batch > 1 else ''} per BLE write")
         t2 = Table("order", "writes", "worst (ms)", "mean (ms)", "spread (ms)", "worst chain part (ms)",
-                   title=f"Full update of all {len(lay)} actuators ({per})")
+                   title=f"Full update of all {len(lay)} actuators ({per}; A1-A4)")
         for u in (cmp.naive, cmp.optimised):
             t2.add_row(u.order, str(u.writes), _ms(u.worst_s), _ms(u.mean_s), _ms(u.spread_s),
                        _ms(u.worst_wire_s))
+        t2.add_row(f"{order}, if the chains ran in parallel (they do not)", str(parallel.writes),
+                   _ms(parallel.worst_s), _ms(parallel.mean_s), _ms(parallel.spread_s), _ms(parallel.worst_wire_s))
         console.print(t2)
         t3 = Table("chain", "naive worst (ms)", "farthest-first worst (ms)",
                    "naive chain part (ms)", "farthest-first chain part (ms)", title="Per chain")
@@ -397,10 +434,13 @@ def latency(
                        _ms(cmp.naive.per_chain_wire_s[c]), _ms(cmp.optimised.per_chain_wire_s[c]))
         console.print(t3)
         t4 = Table("id", "chain", "address", "start (ms)", "stop (ms)",
-                   title="Single change, control unit -> unit")
+                   title="Single change, control unit -> unit (A3)")
         for u in lat.unit_latencies(lay):
             t4.add_row(str(u.actuator_id), str(u.chain), str(u.address), _ms(u.start_s), _ms(u.stop_s))
         console.print(t4)
+        console.print("assumptions:")
+        for k, v in lat.ASSUMPTIONS.items():
+            console.print(f"  {k}: {v}")
 
     _guard(run)
 
@@ -417,6 +457,8 @@ def sweep(
     order: str = typer.Option("farthest-first", "--order", help="farthest-first or naive."),
     as_json: Annotated[bool, json_option("the timeline")] = False,
     ble_protocol: Annotated[str | None, ble_protocol_option()] = None,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
+    json_batch: Annotated[int, json_batch_option()] = 1,
 ) -> None:
     """Play a sweep over every actuator of the virtual vest and print its timeline."""
 
@@ -424,17 +466,13 @@ def sweep(
         from rich.console import Console
         from rich.table import Table
 
-        from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
-        from aerohaptix.vest.vest import Vest
-
-        lay = _layout(layout)
-        clock = _SimClock()
-        tr = VirtualTransport(VirtualVest.from_layout(lay), clock=clock,
-                              protocol=resolve_ble_protocol(lay, ble_protocol))
+        lay, clock, vest = _open_target(layout, "virtual", ble_protocol=ble_protocol, frequency=freq,
+                                        order=order, install_signal_handlers=False, wire_log=wire_log,
+                                        json_batch=json_batch)
+        tr = vest.transport
         console = Console()
         rows: list[tuple[Any, ...]] = []
-        with Vest(lay, tr, frequency=freq, keepalive_hz=0, order=order,
-                  install_signal_handlers=False) as vest:
+        with vest:
             prev = None
             for k, a in enumerate(lay.actuators):
                 clock.t = 1.0 + k * step
@@ -460,9 +498,12 @@ def sweep(
             rep = tr.last_report
             if rep is not None and rep.commands:
                 rows[-1] = (*rows[-1][:5], rep.commands[-1].applied_at)
-        still = tr.vest.running()
+        boot = {(c.chain, c.address) for c in lay.startup}
+        still = {k: v for k, v in tr.vest.running().items() if k not in boot}  # actuators
+        left_on = len(tr.vest.running()) - len(still)  # start-up units the firmware's host leaves on
         if as_json:
             print_json({"layout": lay.name, "level": level, "order": order, "still_running": len(still),
+                        "startup_units_on": left_on,
                         "actuators": [{"id": a.id, "chain": a.chain, "address": a.address, "sent_s": sent,
                                        "started_s": on_at, "latency_s": lat_s, "ran": ran, "stopped_s": off}
                                       for a, sent, on_at, lat_s, ran, off in rows]})
@@ -477,6 +518,7 @@ def sweep(
         console.print(table)
         console.print(
             f"{len(rows)} actuators swept; units still running after close: {len(still)}"
+            + (f" (start-up units left on, as the study's host left them: {left_on})" if left_on else "")
         )
 
     _guard(run)
@@ -498,26 +540,19 @@ def panel(
     host: str = typer.Option("127.0.0.1", "--host", help="Address the page listens on."),
     http_port: int = typer.Option(8080, "--http-port", min=0, max=65535, help="Port of the page (0: any free one)."),
     allow_remote: bool = typer.Option(False, "--allow-remote", help="Allow a --host that is not loopback (anyone who reaches it drives the vest)."),
+    wire_log: Annotated[str | None, wire_log_option()] = None,
+    json_batch: Annotated[int, json_batch_option()] = 1,
 ) -> None:
     """Open the vest panel in the browser: click an actuator to pulse it, play patterns, see the state."""
 
     def run() -> None:
-        from aerohaptix._cli import open_transport
-        from aerohaptix.vest.vest import Vest
         from aerohaptix.view.panel import VestPanel
 
-        lay = _layout(layout)
-        virtual = None
-        if transport == "virtual":
-            from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
-
-            virtual = VirtualVest.from_layout(lay)
-            # the wall clock: the panel is live
-            tr: Transport = VirtualTransport(virtual, protocol=resolve_ble_protocol(lay, ble_protocol))
-        else:
-            tr = open_transport(transport, lay, port=port, ble_name=ble_name, ble_address=ble_address,
-                                serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol)
-        with Vest(lay, tr, keepalive_hz=0 if virtual is not None else 2.0) as vest:
+        lay, _, vest = _open_target(layout, transport, port=port, ble_name=ble_name, ble_address=ble_address,
+                                    serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol,
+                                    wire_log=wire_log, json_batch=json_batch, wall_clock=True)
+        virtual = vest.transport.vest if transport == "virtual" else None
+        with vest:
             with VestPanel(vest, virtual=virtual, host=host, port=http_port,
                            allow_remote=allow_remote) as page:
                 typer.echo(f"vest panel: {page.url} (Ctrl-C to stop; every actuator stops on exit)")

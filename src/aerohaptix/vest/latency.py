@@ -14,7 +14,15 @@ the path) and reading when each unit acted:
   study's firmware: one command a write, a stop written twice);
 * :func:`latency_budget`: the paper's end-to-end budget (5 ms input, 1 ms
   processing, 14 ms Bluetooth, 2.5 ms for a 20-unit chain; under 45 ms end to
-  end and under 20 ms on the chain) next to the emulated figures.
+  end and under 20 ms on the chain) next to the emulated figures, with the
+  assumptions (:data:`ASSUMPTIONS`) each figure rests on.
+
+What the emulator models, from the firmware (VibraForge 84488ab and 8f9d421): the
+control unit writes the chains **one after another** (EspSoftwareSerial bit-bangs each
+command's bytes with interrupts off; ``write()`` returns when they are out), and works
+through a write's commands (a JSON write's up to 7 objects) in order inside the BLE
+write callback, so a write that arrives while the previous one is still going out
+waits for it. What it assumes is listed in :data:`ASSUMPTIONS`.
 
 Pure functions returning frozen dataclasses; the command line prints them.
 """
@@ -22,13 +30,14 @@ Pure functions returning frozen dataclasses; the command line prints them.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from aerohaptix.protocol import (
     BLE_PER_WRITE_DEFAULT,
     BLE_PROTOCOLS,
     BleCommand,
+    FirmwareProfile,
     encode_ble,
     encode_ble_json,
     firmware_profile,
@@ -43,6 +52,7 @@ from aerohaptix.vest.transports.virtual import (
 from aerohaptix.vest.vest import ORDERS, order_commands
 
 __all__ = [
+    "ASSUMPTIONS",
     "CHAIN_LIMIT_S",
     "END_TO_END_LIMIT_S",
     "PAPER_BLE_S",
@@ -55,6 +65,7 @@ __all__ = [
     "UnitLatency",
     "UpdateLatency",
     "chain_unit_latency",
+    "chains_in_parallel",
     "compare_orders",
     "full_update_latency",
     "latency_budget",
@@ -73,6 +84,23 @@ END_TO_END_LIMIT_S = 0.045
 """Requirement R3: end to end under 45 ms (visual-haptic asynchrony)."""
 CHAIN_LIMIT_S = 0.020
 """Requirement R3: chain under 20 ms."""
+
+ASSUMPTIONS: dict[str, str] = {
+    "A1": "Bluetooth LE: a write reaches the control unit 14 ms after the host sends it (the paper's "
+          "measured figure; nothing here can measure a radio)",
+    "A2": "writes with response are serialised: the next write leaves one round trip after the "
+          "previous one, taken as 14 ms (no figure was published; every firmware's characteristic is "
+          "write-with-response only, and the study's host awaited each write)",
+    "A3": "one hop along a chain takes 125 us (95.5 us byte time at 115200 8E1 + 29.5 us fitted to the "
+          "paper's 2.5 ms for 20 units)",
+    "A4": "a write fits one ATT packet (MTU large enough); a longer write (a 7-object JSON batch is about "
+          "400 bytes) would be a long write of several round trips: not modelled",
+    "A5": "the JSON firmware prints every payload over USB serial (115200 baud) before parsing it; if "
+          "that blocks on a full TX buffer (long batches) it adds up to about 87 us per character: not "
+          "modelled",
+    "A6": "controller input 5 ms and processing 1 ms: the paper's measurements",
+}
+"""What the figures of this module rest on (the command prints them; docs/vest.md lists them)."""
 
 
 @dataclass(frozen=True)
@@ -190,7 +218,7 @@ def chain_unit_latency(
     *,
     start: bool = True,
     hop_processing_s: float = HOP_PROCESSING_S,
-    firmware: str = "v1",
+    firmware: str | FirmwareProfile = "v1",
 ) -> float:
     """Emulated wire latency of one command to unit ``address`` on an idle chain.
 
@@ -248,6 +276,8 @@ def full_update_latency(
     hop_processing_s: float = HOP_PROCESSING_S,
     levels: Sequence[int] | None = None,
     protocol: str = "slots",
+    json_per_write: int = 1,
+    firmware: str | FirmwareProfile | None = None,
 ) -> UpdateLatency:
     """Emulate switching every actuator of ``layout`` on at once (from an idle vest).
 
@@ -256,8 +286,10 @@ def full_update_latency(
     "naive") through a virtual Bluetooth link (``ble_latency_s`` per write,
     writes serialised ``ble_write_interval_s`` apart) in ``protocol``:
     ``"slots"`` (``per_write`` commands a write) or ``"json"`` (the study's
-    firmware: one command a write, a stop written twice; ``per_write`` does not
-    apply). A unit acts on the first write that reaches it.
+    firmware: ``json_per_write`` objects a write, 1 as the study flew, a stop
+    written twice; ``per_write`` does not apply). A unit acts on the first write
+    that reaches it. ``firmware``: the profile emulated (default the layout's):
+    its chains are written one after another unless it says otherwise.
     """
     if order not in ORDERS:
         raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
@@ -270,7 +302,8 @@ def full_update_latency(
         BleCommand(a.chain, a.address, True, lv, freq) if lv else BleCommand(a.chain, a.address, False)
         for a, lv in zip(layout.actuators, vals, strict=True)
     ]
-    vest = VirtualVest.from_layout(layout, hop_processing_s=hop_processing_s)
+    vest = VirtualVest.from_layout(layout, hop_processing_s=hop_processing_s,
+                                   firmware=firmware if firmware is not None else layout.firmware)
     transport = VirtualTransport(
         vest,
         ble_latency_s=ble_latency_s,
@@ -278,6 +311,7 @@ def full_update_latency(
         per_write=per_write,
         clock=lambda: 0.0,
         protocol=protocol,
+        json_per_write=json_per_write,
     )
     ordered = order_commands(cmds, order)
     transport.open()
@@ -300,8 +334,18 @@ def full_update_latency(
         wire.append(w)
         per_chain[a.chain] = max(per_chain.get(a.chain, 0.0), t)
         per_chain_wire[a.chain] = max(per_chain_wire.get(a.chain, 0.0), w)
-    writes = len(encode_ble_json(ordered)) if protocol == "json" else -(-len(cmds) // per_write)
+    writes = len(encode_ble_json(ordered, json_per_write)) if protocol == "json" else -(-len(cmds) // per_write)
     return UpdateLatency(order, writes, tuple(total), tuple(wire), per_chain, per_chain_wire, protocol)
+
+
+def chains_in_parallel(layout: Layout, **options: Any) -> UpdateLatency:
+    """:func:`full_update_latency` as if the control unit drove its chains in parallel (it does not).
+
+    For comparison only: every published control unit writes them one after another.
+    """
+    fw = options.pop("firmware", None) or layout.firmware
+    prof = fw if isinstance(fw, FirmwareProfile) else firmware_profile(fw)
+    return full_update_latency(layout, firmware=replace(prof, sequential_chains=False), **options)
 
 
 def compare_orders(layout: Layout, **options: object) -> OrderComparison:
@@ -318,7 +362,7 @@ def compare_orders(layout: Layout, **options: object) -> OrderComparison:
 def latency_budget(
     layout: Layout | None = None,
     *,
-    firmware: str | None = None,
+    firmware: str | FirmwareProfile | None = None,
     input_s: float = PAPER_INPUT_S,
     processing_s: float = PAPER_PROCESSING_S,
     ble_latency_s: float = BLE_LATENCY_S,
@@ -326,6 +370,7 @@ def latency_budget(
     units: int | None = None,
     per_write: int = BLE_PER_WRITE_DEFAULT,
     protocol: str | None = None,
+    json_per_write: int = 1,
 ) -> LatencyBudget:
     """The paper's end-to-end budget with the chain part emulated.
 
@@ -334,35 +379,43 @@ def latency_budget(
     figure). Input and processing are the paper's measurements (nothing here
     can emulate a gamepad); Bluetooth is the virtual link's latency. With a
     ``layout``, a second total covers a full update of all its actuators
-    through the virtual link, in farthest-first order, in ``protocol`` (default:
-    the firmware profile's; ``per_write`` commands per write for ``slots``).
+    through the virtual link, in the order the vest uses for that firmware
+    (layout order for the study's JSON firmware, else farthest-first), in
+    ``protocol`` (default: the firmware profile's; ``per_write`` commands per write
+    for ``slots``, ``json_per_write`` objects for ``json``), chains written one after
+    another. Each row's ``source`` names the assumptions (:data:`ASSUMPTIONS`) it rests on.
     """
-    fw_name = firmware or (layout.firmware if layout is not None else "v1")
-    profile = firmware_profile(fw_name)
+    if isinstance(firmware, FirmwareProfile):
+        profile = firmware
+    else:
+        profile = firmware_profile(firmware or (layout.firmware if layout is not None else "v1"))
     n = profile.max_units_per_chain if units is None else int(units)
     if not 1 <= n <= 64:
         raise ValueError(f"units must be in 1..64, got {units!r}")
-    chain_s = chain_unit_latency(n - 1, hop_processing_s=hop_processing_s, firmware=fw_name)
+    chain_s = chain_unit_latency(n - 1, hop_processing_s=hop_processing_s, firmware=profile)
     rows = [
-        BudgetRow("controller input", input_s, PAPER_INPUT_S, "paper (not emulated)"),
-        BudgetRow("processing", processing_s, PAPER_PROCESSING_S, "paper (not emulated)"),
-        BudgetRow("Bluetooth LE write", ble_latency_s, PAPER_BLE_S, "virtual link setting"),
-        BudgetRow(f"chain, unit {n} of {n} (start)", chain_s, PAPER_CHAIN_S, "emulated"),
+        BudgetRow("controller input", input_s, PAPER_INPUT_S, "paper (not emulated; A6)"),
+        BudgetRow("processing", processing_s, PAPER_PROCESSING_S, "paper (not emulated; A6)"),
+        BudgetRow("Bluetooth LE write", ble_latency_s, PAPER_BLE_S, "virtual link setting (A1)"),
+        BudgetRow(f"chain, unit {n} of {n} (start)", chain_s, PAPER_CHAIN_S, "emulated (A3)"),
     ]
     total = input_s + processing_s + ble_latency_s + chain_s
     full = None
     full_total = None
     if layout is not None:
+        proto = protocol or profile.ble_protocol
+        order = "naive" if profile.changes_only else "farthest-first"
         full = full_update_latency(
-            layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s,
-            per_write=per_write, protocol=protocol or profile.ble_protocol,
+            layout, ble_latency_s=ble_latency_s, hop_processing_s=hop_processing_s, order=order,
+            per_write=per_write, protocol=proto, json_per_write=json_per_write, firmware=profile,
         )
+        what = (f"{json_per_write} per write" if proto == "json" else f"{per_write} commands per write")
         rows.append(
             BudgetRow(
-                f"full update of {len(layout)} actuators ({full.writes} {full.protocol} writes, farthest-first)",
+                f"full update of {len(layout)} actuators ({full.writes} {full.protocol} writes, {what}, {order})",
                 full.worst_s,
                 None,
-                "emulated (Bluetooth included)",
+                "emulated, chains one after another (A1-A4" + (", A5" if proto == "json" else "") + ")",
             )
         )
         full_total = input_s + processing_s + full.worst_s

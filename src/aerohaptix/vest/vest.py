@@ -28,7 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from aerohaptix.protocol import BLE_PER_WRITE_DEFAULT, MAX_DUTY, MAX_FREQ, BleCommand
+from aerohaptix.protocol import (
+    BLE_PER_WRITE_DEFAULT,
+    MAX_DUTY,
+    MAX_FREQ,
+    BleCommand,
+    FirmwareProfile,
+    firmware_profile,
+)
 from aerohaptix.vest import stop as _stop
 from aerohaptix.vest.layout import Layout, load_layout
 from aerohaptix.vest.transports.base import Transport, TransportError, make_transport
@@ -80,16 +87,28 @@ class Vest:
     ``layout``: a :class:`~aerohaptix.vest.Layout` or a layout name/file.
     ``transport``: a :class:`Transport`, a kind for
     :func:`~aerohaptix.vest.transports.make_transport`, or ``None`` for a
-    virtual vest built from the layout. ``frequency``: frequency index 0..7 for
+    virtual vest built from the layout (both speaking the firmware's protocol).
+    ``firmware``: the firmware profile (name or
+    :class:`~aerohaptix.protocol.FirmwareProfile`) the vest runs, by default the
+    layout's; it sets the defaults below. ``frequency``: frequency index 0..7 for
     every actuator, or per actuator (sequence in layout order or mapping id ->
-    index). ``keepalive_hz``: state re-sends per second (0 disables);
+    index). ``keepalive_hz``: state re-sends per second (0 disables; default the
+    profile's: none for the study's JSON firmware, 2 for the slots firmwares);
     ``keepalive_stops``: stopped actuators re-stopped per tick (default: one
     BLE write's worth). ``per_write``: commands per BLE write, used to size a
     keep-alive tick (default and only allowed value when the transport has one:
-    the transport's own). ``order``: ``"farthest-first"`` or ``"naive"``.
-    ``stop_repeats``: how many times close sends its stop-all (the chain may
-    lose bytes). Opens on :meth:`open`, on entering ``with``, or on the first
+    the transport's own). ``order``: ``"farthest-first"`` or ``"naive"`` (default
+    naive where the profile's host wrote only changes, in layout order, else
+    farthest-first). ``stop_repeats``: how many times close sends its stops (the
+    chain may lose bytes; default 2, or 1 for the JSON firmware, whose encoder writes
+    every stop twice). Opens on :meth:`open`, on entering ``with``, or on the first
     :meth:`set`.
+
+    Under a profile with ``changes_only`` (``v1-json``, the study's vest) the vest
+    writes what the study's host wrote: at open the start-up units (the power
+    converters) once and nothing else, then only changes; at close a stop to each
+    actuator still running, start-up units left on. Signals, transport failures and
+    :meth:`stop_all` still stop every actuator.
     """
 
     def __init__(
@@ -98,14 +117,25 @@ class Vest:
         transport: Transport | str | None = None,
         *,
         frequency: int | Sequence[int] | Mapping[int, int] = 2,
-        keepalive_hz: float = 2.0,
+        keepalive_hz: float | None = None,
         keepalive_stops: int | None = None,
         per_write: int | None = None,
         install_signal_handlers: bool = True,
-        order: str = "farthest-first",
-        stop_repeats: int = 2,
+        order: str | None = None,
+        stop_repeats: int | None = None,
+        firmware: str | FirmwareProfile | None = None,
     ) -> None:
         self.layout = layout if isinstance(layout, Layout) else load_layout(layout)
+        prof = self.layout.profile if firmware is None else (
+            firmware if isinstance(firmware, FirmwareProfile) else firmware_profile(firmware))
+        self.profile = prof
+        self.changes_only = bool(prof.changes_only)
+        if order is None:
+            order = "naive" if prof.changes_only else "farthest-first"
+        if keepalive_hz is None:
+            keepalive_hz = prof.keepalive_hz
+        if stop_repeats is None:
+            stop_repeats = 1 if prof.ble_protocol == "json" else 2
         if order not in ORDERS:
             raise ValueError(f"order must be one of {', '.join(map(repr, ORDERS))}, got {order!r}")
         if not 0.0 <= float(keepalive_hz) < float("inf"):
@@ -115,9 +145,13 @@ class Vest:
         if transport is None or transport == "virtual":
             from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
 
-            transport = VirtualTransport(VirtualVest.from_layout(self.layout))
+            transport = VirtualTransport(VirtualVest.from_layout(self.layout, firmware=prof),
+                                         protocol=prof.ble_protocol)
         elif transport == "ble":  # the control unit's protocol is a property of the vest's firmware
-            transport = make_transport("ble", protocol=self.layout.profile.ble_protocol)
+            transport = make_transport("ble", protocol=prof.ble_protocol, name=prof.ble_name,
+                                       service_uuid=prof.ble_service_uuid,
+                                       keep_on=[(c.chain, c.address) for c in self.layout.startup]
+                                       if prof.changes_only else ())
         elif isinstance(transport, str):
             transport = make_transport(transport)
         if not isinstance(transport, Transport):
@@ -172,6 +206,7 @@ class Vest:
         self._freqs = self.frequency.copy()
         # the read-only array self._freqs was copied from (it equals it), or None
         self._freqs_of: np.ndarray | None = self.frequency
+        self._freq_all: dict[int, np.ndarray] = {}  # set(freq=k): one read-only array per index
         self._known = False
         self._opened = False
         self._closed = False
@@ -228,7 +263,11 @@ class Vest:
             self._opened = True
             _stop._register(self, self.install_signal_handlers)
             try:
-                self._send(self._startup + tuple(self._ordered_all_stops()))
+                if self.changes_only:  # the study's host: the converters once, nothing else
+                    if self._startup:
+                        self._send(self._startup)
+                else:
+                    self._send(self._startup + tuple(self._ordered_all_stops()))
             except BaseException:
                 # do not leave a half-open vest (and an open port) behind
                 try:
@@ -277,10 +316,15 @@ class Vest:
         with self._lock:
             try:
                 if self._opened:
-                    stops = tuple(self._ordered_all_stops()) + self._startup_stops
-                    if not self.transport.is_open:
-                        error = "the transport is no longer open, so no stop could be sent"
+                    if self.changes_only and self._known:  # a stop to what runs; converters stay on
+                        run = self._ordered(np.flatnonzero(self._levels > 0)).tolist()
+                        stops = tuple(self._stop_cmds[i] for i in run)
                     else:
+                        stops = tuple(self._ordered_all_stops()) + (
+                            () if self.changes_only else self._startup_stops)
+                    if stops and not self.transport.is_open:
+                        error = "the transport is no longer open, so no stop could be sent"
+                    elif stops:
                         for _ in range(self.stop_repeats):
                             try:
                                 self.transport.send(stops)
@@ -303,6 +347,9 @@ class Vest:
                     error = error or err
                 finally:
                     _stop._unregister(self)
+                    log = getattr(self.transport, "wire_log", None)
+                    if log is not None and getattr(self.transport, "_owns_wire_log", False):
+                        log.close()
         if error is not None:
             self._known = False
             cause = error if isinstance(error, BaseException) else None
@@ -353,7 +400,15 @@ class Vest:
             if not self._opened or self._closed:
                 self.open()
             new, new_l = self._parse_levels_list(levels)
-            nf = self.frequency if freq is None else self._parse_freq(freq, "freq", self.frequency)
+            if freq is None:
+                nf = self.frequency
+            elif type(freq) is int and (nf := self._freq_all.get(freq)) is not None:
+                pass  # the same read-only array for the same index every frame: the fast diff below
+            else:
+                nf = self._parse_freq(freq, "freq", self.frequency)
+                if type(freq) is int:
+                    nf.flags.writeable = False
+                    self._freq_all[freq] = nf
             if self._known:
                 if nf is self._freqs_of and not nf.flags.writeable:
                     # the same read-only frequency array as the frame before: the
@@ -384,8 +439,9 @@ class Vest:
             self._send(cmds)
             self._levels = new
             if nf is not self._freqs_of or nf.flags.writeable:
-                self._freqs = nf.copy() if nf is self.frequency else nf
-                self._freqs_of = nf if nf is self.frequency and not nf.flags.writeable else None
+                shared = not nf.flags.writeable  # the vest's default or a cached one-index array
+                self._freqs = nf.copy() if shared or nf is self.frequency else nf
+                self._freqs_of = nf if shared else None
             self._known = True
             return cmds
 

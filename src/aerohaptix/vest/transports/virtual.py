@@ -62,7 +62,6 @@ from aerohaptix.protocol import (
     BleCommand,
     ChainCommand,
     FirmwareProfile,
-    ProtocolError,
     decode_ble_json_write,
     encode_ble,
     encode_ble_json,
