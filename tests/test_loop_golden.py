@@ -41,9 +41,18 @@ _PAPER_AS_RECORDED = {"tie_tol": 1e-9, "raw_directions": False, "direction_decim
 
 @pytest.mark.parametrize("case", GOLDEN, ids=lambda c: f"{c['direction']}-{c['preset']}-{c['condition']}")
 def test_trial_matches_golden(case, layout, monkeypatch):
+    from dataclasses import replace
+
     from aerohaptix.cbf import PRESETS
+    from aerohaptix.protocol import FIRMWARE_PROFILES
     from aerohaptix.sim import load_scene, run_trial, sample_operator
 
+    # Recorded when the emulator drove the chains in parallel; issue 19 found that every control unit
+    # writes them one after another (EspSoftwareSerial), which moves the wire times of a frame's
+    # commands on different chains by a byte time or two. This test checks the frame pipeline, so it
+    # replays the wire as recorded; tests/test_virtual_vest.py and test_latency.py check the new timing.
+    monkeypatch.setitem(FIRMWARE_PROFILES, layout.firmware,
+                        replace(FIRMWARE_PROFILES[layout.firmware], sequential_chains=False))
     if case["preset"] == "paper":
         monkeypatch.setitem(PRESETS, "paper", PRESETS["paper"].replace(**_PAPER_AS_RECORDED))
 

@@ -17,7 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
-from aerohaptix._cli import json_option, print_json
+from aerohaptix._cli import json_option, print_json, wire_log_option
 
 __all__ = ["app", "mavlink"]
 
@@ -58,6 +58,7 @@ def mavlink(
     heartbeat: Annotated[bool, typer.Option("--heartbeat", help="Announce the bridge as a ground station (1 Hz HEARTBEAT).")] = False,
     command_vehicle: Annotated[bool, typer.Option("--command-vehicle", help="DANGER: send the loop's velocity to the vehicle (OFFBOARD/GUIDED only). Off: feedback only.")] = False,
     as_json: Annotated[bool, json_option("the bridge's summary")] = False,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
 ) -> None:
     """Render MultiCBF on the vest from a vehicle's own obstacle sensing; the pilot flies with their transmitter."""
     if transport not in TRANSPORTS:
@@ -65,9 +66,10 @@ def mavlink(
     if duration is not None and not duration > 0:
         raise typer.BadParameter(f"expected > 0 seconds, got {duration!r}", param_hint="--duration")
 
+    from aerohaptix._cli import open_vest
     from aerohaptix.bridge.mavlink import MavlinkWorld, SetpointOperator, check_connection
     from aerohaptix.loop import run_flight
-    from aerohaptix.vest import Vest, load_layout, make_transport
+    from aerohaptix.vest import load_layout
 
     check_connection(connect)
     lay = load_layout(layout)
@@ -93,15 +95,9 @@ def mavlink(
             on_event=on_event,
         )
         stack.callback(world.close)
-        opts: dict[str, Any] = {}
-        if transport == "serial":
-            if port is None:
-                raise typer.BadParameter("--transport serial needs --port", param_hint="--port")
-            opts["port"] = port
-        elif transport == "ble" and ble_name is not None:
-            opts["name"] = ble_name
-        tr = make_transport(transport, layout=lay) if transport == "virtual" else make_transport(transport, **opts)
-        vest = stack.enter_context(Vest(lay, tr))
+        if transport == "serial" and port is None:
+            raise typer.BadParameter("--transport serial needs --port", param_hint="--port")
+        vest = stack.enter_context(open_vest(transport, lay, port=port, ble_name=ble_name, wire_log=wire_log))
         operator = SetpointOperator(world)
         mode = "COMMANDING THE VEHICLE" if command_vehicle else "feedback only"
         typer.echo(f"bridge: {connect}, vest over {transport}, {preset} preset, {frame_rate:g} Hz, {mode}; "

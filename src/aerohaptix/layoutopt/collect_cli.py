@@ -29,6 +29,7 @@ from aerohaptix._cli import (
     seed_option,
     serial_mode_option,
     transport_option,
+    wire_log_option,
 )
 from aerohaptix._cli import progress as progress_bar
 
@@ -38,10 +39,9 @@ POINTERS = ("browser", "websocket", "udp")
 
 
 def _make_vest(layout: Any, transport: str, **options: Any) -> Any:
-    from aerohaptix._cli import open_transport
-    from aerohaptix.vest import Vest
+    from aerohaptix._cli import open_vest
 
-    return Vest(layout, open_transport(transport, layout, **options))
+    return open_vest(transport, layout, **options)
 
 
 def collect(
@@ -76,6 +76,7 @@ def collect(
     on_timeout: Annotated[str, typer.Option(help="defer | skip | abort.")] = "defer",
     break_every: Annotated[int, typer.Option(min=0, help="Break after this many trials (0: none).")] = 46,
     break_seconds: Annotated[float, typer.Option(help="Break length, s ('continue' ends it early).")] = 60.0,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
 ) -> None:
     """Run the perceptual study for one participant: cue each actuator, record the direction felt.
 
@@ -121,7 +122,8 @@ def collect(
                     webbrowser.open(server.url)
         stack.callback(hub.close)
         vest = stack.enter_context(_make_vest(lay, transport, port=port, ble_name=ble_name,
-                                              ble_address=ble_address, serial_mode=serial_mode, chain=chain))
+                                              ble_address=ble_address, serial_mode=serial_mode, chain=chain,
+                                              wire_log=wire_log))
 
         progress = progress_bar(console=console, note=True)
         task = progress.add_task(participant, total=None, note="")

@@ -12,7 +12,7 @@ authors' loop ran it:
 3. **cbf**: ``u_ref = R(yaw) v_cmd - v``; the global CBF gives ``u_safe`` in every
    condition (it is the input disagreement), MultiCBF the actuator levels in the
    vibration conditions;
-4. **feedback**: ``Vest.set(levels)`` (only changes go on the wire; the transport's
+4. **feedback**: ``Vest.set(levels, freq=the preset's frequency)`` (only changes go on the wire; the transport's
    report says when each unit acts) or the force ``force_feedback(u_safe, u_ref)`` to
    the force device;
 5. **world**: the vehicle is commanded with ``v + u_ref`` (no assistance) or
@@ -234,6 +234,9 @@ class FrameStep:
         render_checked = getattr(renderer, "_render_checked", None) if render is not None else None
         solve_checked = getattr(renderer, "_solve_checked", None) if solve is not None else None
         pre_r = getattr(renderer, "preset", None)
+        # the renderer's frequency (and waveform: index = freq << 1 | wave) reaches every start on the wire
+        vest_freq = getattr(pre_r, "frequency", None)
+        vest_freq = int(vest_freq) if vest_freq is not None else None
         r_decimals = getattr(renderer, "decimals", getattr(pre_r, "decimals", None))  # rounds u_ref in place
         pre = self.preset
         force_gain, force_limit = pre.force_gain, pre.force_limit
@@ -398,7 +401,7 @@ class FrameStep:
                         carry["last_key"] = lkey
                         lev_changes.append((i, levels.copy()))
                         carry["levels"] = levels
-                        ncmd = len(vest.set(levels))
+                        ncmd = len(vest.set(levels, freq=vest_freq))
                         if not timed and take_delivered is None:  # no timing at all: what was sent is felt
                             felt[:] = levels
                             felt_changes.append((i, felt.copy()))

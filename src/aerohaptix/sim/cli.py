@@ -27,6 +27,7 @@ from aerohaptix._cli import (
     refuse_overwrite,
     scene_seed_option,
     seed_option,
+    wire_log_option,
 )
 
 __all__ = ["app"]
@@ -84,6 +85,7 @@ def run(
     report: Annotated[Path | None, typer.Option(help="Write an HTML report of this flight into this folder.")] = None,
     as_json: Annotated[bool, json_option("the metrics")] = False,
     force: Annotated[bool, force_option()] = False,
+    wire_log: Annotated[Path | None, wire_log_option()] = None,
 ) -> None:
     """Fly one simulated trial and print its metrics."""
     from aerohaptix.sim.pilot import sample_operator
@@ -91,8 +93,9 @@ def run(
     from aerohaptix.sim.scenefile import load_scene
     from aerohaptix.sim.trial import run_trial
     from aerohaptix.sim.world import CameraParams, VehicleParams
+    from aerohaptix.vest.transports.base import WireLog
 
-    refuse_overwrite([p for p in (log, report) if p is not None], force)
+    refuse_overwrite([p for p in (log, report, wire_log) if p is not None], force)
     if scene_file is not None:
         scene = load_scene(scene_file)
     else:
@@ -101,12 +104,17 @@ def run(
     overrides = _parse_params(param or [])
     if overrides:
         op = replace(op, **overrides)
-    res = run_trial(
-        scene, condition, op, seed=seed, preset=preset, frame_rate=frame_rate, substeps=substeps,
-        max_time=max_time, vehicle=VehicleParams(radius=radius, tau=tau, max_speed=max_speed),
-        camera=CameraParams(fov_deg=fov, range=camera_range, occlusion=occlusion), layout=layout,
-        vest_mode=vest_mode,
-    )
+    wlog = None if wire_log is None else WireLog(wire_log, force=force)
+    try:
+        res = run_trial(
+            scene, condition, op, seed=seed, preset=preset, frame_rate=frame_rate, substeps=substeps,
+            max_time=max_time, vehicle=VehicleParams(radius=radius, tau=tau, max_speed=max_speed),
+            camera=CameraParams(fov_deg=fov, range=camera_range, occlusion=occlusion), layout=layout,
+            vest_mode=vest_mode, wire_log=wlog,
+        )
+    finally:
+        if wlog is not None:
+            wlog.close()
     if log is not None:
         res.save_log(log, csv=csv)
     if report is not None:

@@ -107,6 +107,7 @@ def run_trial(
     vest_mode: str = "ble",
     stop_at_goal: bool = True,
     observers: tuple = (),
+    wire_log: Any = None,
 ) -> TrialResult:
     """Fly ``scene`` once under ``condition`` with a simulated operator; deterministic by ``seed``.
 
@@ -116,15 +117,15 @@ def run_trial(
     with ``reset(scene)`` and ``act(observation) -> OperatorCommand``.  ``preset``: the CBF preset (``paper``: the
     authors' constants, or ``default``).  ``layout``: the vest layout (name, file
     or :class:`~aerohaptix.vest.Layout`).  ``vest_mode``: the virtual transport's
-    ``"ble"`` (Bluetooth latency + chains) or ``"chain"`` timing.  The flight ends
+    ``"ble"`` (Bluetooth latency + chains) or ``"chain"`` timing; ``wire_log``: a file that
+    records every write to the virtual vest (``--wire-log``).  The flight ends
     past the tunnel's end (``stop_at_goal``) or after ``max_time`` seconds.
     ``observers``: callables given each frame's :class:`~aerohaptix.loop.FrameSnapshot`.
     """
     from aerohaptix.cbf import get_preset
     from aerohaptix.loop.run import run_flight
     from aerohaptix.loop.step import _layout_of
-    from aerohaptix.vest.transports.virtual import VirtualTransport, VirtualVest
-    from aerohaptix.vest.vest import Vest
+    from aerohaptix.vest.opening import open_vest
 
     start = time.perf_counter()
 
@@ -158,11 +159,10 @@ def run_trial(
     world.reset()
     vest = None
     if feedback == "vibration":
-        virt = VirtualVest.from_layout(lay)
-        # the wire's timing runs on the trial's simulated clock: the time of the frame's state
-        transport = VirtualTransport(virt, mode=vest_mode, clock=lambda: world.frame_t)
-        vest = Vest(lay, transport, keepalive_hz=0.0, install_signal_handlers=False)
-        vest.open()
+        # the vest's firmware as the layout names it (aerohaptix-32: the study's JSON control unit); the
+        # wire's timing runs on the trial's simulated clock: the time of the frame's state
+        vest = open_vest(lay, "virtual", mode=vest_mode, clock=lambda: world.frame_t, wire_log=wire_log,
+                         keepalive_hz=0.0, install_signal_handlers=False)
     setup = time.perf_counter() - start
     n_max = int(math.ceil(max_time * frame_rate)) + 1
     settings = {"seed": seed, "preset": pre.name, "frame_rate": frame_rate, "substeps": substeps,

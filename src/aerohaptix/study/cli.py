@@ -32,6 +32,7 @@ from aerohaptix._cli import (
     refuse_overwrite,
     seed_option,
     transport_option,
+    wire_log_option,
 )
 
 __all__ = ["app"]
@@ -425,6 +426,7 @@ def run(
     view_port: Annotated[int, typer.Option(min=1, max=65535, help="Port of the operator view (every flight serves it there; the page reconnects).")] = 8080,
     lsl: Annotated[bool, typer.Option("--lsl/--no-lsl", help="Publish LSL streams and markers of the session (docs/lsl.md; extra 'lsl').")] = False,
     lsl_prefix: Annotated[str, typer.Option(help="Prefix of the LSL stream names.")] = "aerohaptix",
+    wire_log: Annotated[str | None, wire_log_option()] = None,
 ) -> None:
     """Walk one participant through their part of the plan in the browser (practice, trials, probes, forms)."""
     import signal
@@ -471,24 +473,17 @@ def run(
             stack.callback(hub.close)
             vest = None
             if needs_vest:
-                from aerohaptix.vest import Vest, builtin_layout, load_layout, make_transport
+                from aerohaptix._cli import open_vest
+                from aerohaptix.vest import load_layout
 
                 try:
-                    try:
-                        lay = builtin_layout(layout)
-                    except (KeyError, ValueError):
-                        lay = load_layout(layout)
-                    if transport == "virtual":
-                        tr = make_transport("virtual", layout=lay)
-                    elif transport == "serial":
-                        if port is None:
-                            raise _bad("--transport serial needs --port")
-                        tr = make_transport("serial", port=port)
-                    else:
-                        tr = make_transport("ble", **({"name": ble_name} if ble_name else {}))
+                    if transport == "serial" and port is None:
+                        raise _bad("--transport serial needs --port")
+                    # the layout's firmware picks protocol, name and service (aerohaptix-32: the study's JSON)
+                    vest = stack.enter_context(open_vest(transport, load_layout(layout), port=port,
+                                                         ble_name=ble_name, wire_log=wire_log))
                 except (ValueError, FileNotFoundError) as exc:
                     raise _bad(str(exc)) from None
-                vest = stack.enter_context(Vest(lay, tr))
             falcon = None
             if needs_force or input_ == "falcon":
                 from aerohaptix.teleop.falcon import FalconClient

@@ -35,6 +35,7 @@ from aerohaptix._cli import (
     scene_seed_option,
     serial_mode_option,
     transport_option,
+    wire_log_option,
 )
 
 __all__ = ["app", "fly"]
@@ -107,6 +108,7 @@ def fly(
     serial_mode: Annotated[str, serial_mode_option()] = "chain",
     chain: Annotated[int, chain_option()] = 0,
     ble_protocol: Annotated[str | None, ble_protocol_option()] = None,
+    wire_log: Annotated[str | None, wire_log_option()] = None,
     layout: Annotated[str, layout_option()] = "aerohaptix-32",
     scene_file: Annotated[Path | None, typer.Option("--scene", help="Scene file (.json native, else the authors' JSON lines); default: generate one.")] = None,
     direction: Annotated[str, typer.Option(help="Direction of a generated scene: forward, right or upward.")] = "forward",
@@ -198,15 +200,13 @@ def fly(
             inputs = ScriptedInput.constant(speed)
         vest = None
         if vib_cond:
-            from aerohaptix._cli import open_transport
-            from aerohaptix.vest import Vest
+            from aerohaptix._cli import open_vest
 
-            lay = _layout(layout)
             # unpaced (--fast), run_flight puts the virtual wire on the flight's clock and pauses the
             # keep-alive, so the flight is the same every run
-            tr = open_transport(transport, lay, port=port, ble_name=ble_name, ble_address=ble_address,
-                                serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol)
-            vest = stack.enter_context(Vest(lay, tr))
+            vest = stack.enter_context(open_vest(
+                transport, _layout(layout), port=port, ble_name=ble_name, ble_address=ble_address,
+                serial_mode=serial_mode, chain=chain, ble_protocol=ble_protocol, wire_log=wire_log))
         force_device: Any = falcon
         if force_cond and input_ == "simulated":
             force_device = _HandForce()  # the simulated hand reads the force from its observation
