@@ -237,8 +237,9 @@ _unit = st.tuples(
 @st.composite
 def _layouts(draw: st.DrawFn) -> Layout:
     n = draw(st.integers(1, 12))
+    # chains 0..7: the boards of v1, v1-json and v2 address 8 (FirmwareProfile.max_chains)
     places = draw(
-        st.lists(st.tuples(st.integers(0, 15), st.integers(0, 63)), min_size=n, max_size=n,
+        st.lists(st.tuples(st.integers(0, 7), st.integers(0, 63)), min_size=n, max_size=n,
                  unique=True)
     )
     ids = draw(st.lists(st.integers(0, 10_000), min_size=n, max_size=n, unique=True))

@@ -50,9 +50,11 @@ def test_a_scripted_operator_in_the_live_loop_writes_the_simulated_trials_log(co
     world = SimWorld(scene)
     vest = None
     if get_condition(condition).feedback == "vibration":
-        # the wire timing on the flight's clock, as run_trial has it
-        tr = VirtualTransport(VirtualVest.from_layout(Vest("aerohaptix-32").layout), clock=lambda: world.frame_t)
-        vest = Vest("aerohaptix-32", tr, keepalive_hz=0.0, install_signal_handlers=False)
+        # the vest opened as run_trial opens it (the layout's JSON firmware), the wire on the flight's clock
+        from aerohaptix.vest.opening import open_vest
+
+        vest = open_vest("aerohaptix-32", "virtual", clock=lambda: world.frame_t, keepalive_hz=0.0,
+                         install_signal_handlers=False, open=False)
     force = _Hand() if get_condition(condition).feedback == "force" else None
     try:
         live = TeleopLoop(world, ScriptedInput(_script), vest=vest, force_device=force, condition=condition,

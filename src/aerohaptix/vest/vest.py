@@ -448,12 +448,20 @@ class Vest:
     def stop_all(self) -> None:
         """Stop every actuator now (whatever the vest believes they are doing).
 
-        Start-up units (power converters) stay on; :meth:`close` stops them too.
+        Start-up units (power converters) stay on; :meth:`close` stops them too. Under a
+        ``changes_only`` profile (the study's JSON firmware: a stop is two writes, each
+        handled inside the control unit's BLE callback) and while the state is known, only
+        the actuators the vest drives are stopped.
         """
         with self._lock:
             if not self._opened or self._closed:
                 return
-            self._send(self._ordered_all_stops())
+            if self.changes_only and self._known:
+                run = self._ordered(np.flatnonzero(self._levels > 0)).tolist()
+                if run:
+                    self._send([self._stop_cmds[i] for i in run])
+            else:
+                self._send(self._ordered_all_stops())
             self._levels[:] = 0
 
     def refresh(self) -> list[BleCommand]:
