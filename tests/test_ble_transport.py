@@ -572,3 +572,49 @@ def test_a_live_flight_on_the_bluetooth_vest_logs_what_the_control_unit_acknowle
     first_sent = int(np.argmax(sent.max(axis=1) > 0))
     first_felt = int(np.argmax(felt.max(axis=1) > 0))
     assert first_felt > first_sent  # felt only once the control unit has acknowledged the write
+
+
+class _EmulatedJsonClient(FakeClient):
+    """A stand-in radio whose far end is the emulated study control unit (VirtualVest.receive_ble_json)."""
+
+    def __init__(self, unit, callback, emu) -> None:
+        super().__init__(unit, callback)
+        self.emu = emu
+
+    async def write_gatt_char(self, uuid, data, response=None) -> None:
+        assert response is True
+        self.emu.receive_ble_json(bytes(data), self.emu.now)
+
+
+def test_the_wire_log_of_a_bluetooth_vest_is_the_virtual_vests(tmp_path):
+    """--wire-log records each BLE write as written; the bytes equal the virtual vest's for the same frames."""
+    import json
+
+    from aerohaptix.vest.layout import builtin_layout
+    from aerohaptix.vest.opening import open_vest
+    from aerohaptix.vest.transports.virtual import VirtualVest
+
+    layout = builtin_layout()
+    frames = [{151: 3, 31: 9}, {151: 4, 31: 9}, {31: 9}, {}, {125: 15}]
+    logs = {}
+    for kind in ("virtual", "ble"):
+        path = tmp_path / f"{kind}.jsonl"
+        vest = open_vest(layout, kind, wire_log=path, install_signal_handlers=False, open=False,
+                         **({"clock": lambda: 0.0} if kind == "virtual" else {}))
+        if kind == "ble":  # the real BleTransport, its radio replaced by the emulated control unit
+            emu = VirtualVest.from_layout(layout)
+            unit = FakeControlUnit("json")
+            vest.transport._client_factory = lambda target, cb, unit=unit, emu=emu: _EmulatedJsonClient(unit, cb, emu)
+            vest.transport.address = ADDRESS
+        with vest:
+            for lv in frames:
+                vest.set(lv, freq=4)
+                if kind == "ble":
+                    assert vest.transport.flush(5.0)
+        logs[kind] = [json.loads(line) for line in path.read_text().splitlines()]
+        if kind == "ble":
+            assert {k for k in emu.running()} == {(0, 0), (1, 0), (4, 0), (5, 0)}  # converters left on
+    assert [w["payload"] for w in logs["ble"]] == [w["payload"] for w in logs["virtual"]]
+    assert {w["transport"] for w in logs["ble"]} == {"ble"} and {w["protocol"] for w in logs["ble"]} == {"json"}
+    ts = [w["t"] for w in logs["ble"]]
+    assert ts == sorted(ts)

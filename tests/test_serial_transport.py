@@ -232,3 +232,27 @@ def test_make_transport_turns_missing_or_unknown_options_into_value_errors():
         make_transport("virtual", bogus=1)
     with pytest.raises(ValueError, match="unknown transport kind 'pigeon'"):
         make_transport("pigeon")
+
+
+def test_the_wire_log_records_every_serial_write(tmp_path):
+    import json
+
+    from aerohaptix.protocol import encode_ble, encode_chain
+    from aerohaptix.vest.transports.base import WireLog
+
+    for mode, proto in (("chain", "chain"), ("control-unit", "slots")):
+        path = tmp_path / f"{mode}.jsonl"
+        with PtyVirtualVest(VirtualVest({0: 20}), mode=mode, chain=0) as bridge:
+            t = SerialTransport(bridge.port, mode=mode)
+            t.wire_log = WireLog(path)
+            with t:
+                cmds = [BleCommand(0, 3, True, 8, 2)]
+                t.send(cmds)
+            t.wire_log.close()
+        got = [json.loads(line) for line in path.read_text().splitlines()]
+        want = encode_chain([c.to_chain() for c in cmds]) if mode == "chain" else encode_ble(cmds)[0]
+        assert got[0]["protocol"] == proto and got[0]["transport"] == "serial"
+        assert bytes.fromhex(got[0]["payload"]) == want and "text" not in got[0]
+        assert len(got) >= 2  # close's stops are writes too
+    with pytest.raises(ValueError, match="exists"):
+        WireLog(path)
