@@ -14,7 +14,13 @@ import numpy as np
 from _machine import describe
 from aerohaptix.protocol import BleCommand, encode_ble
 from aerohaptix.vest import Transport, Vest, VirtualTransport, VirtualVest, builtin_layout
-from aerohaptix.vest.latency import PAPER_CHAIN_S, chain_unit_latency, compare_orders
+from aerohaptix.vest.latency import (
+    PAPER_CHAIN_S,
+    chain_unit_latency,
+    chains_in_parallel,
+    compare_orders,
+    full_update_latency,
+)
 
 
 class _Null(Transport):
@@ -132,12 +138,13 @@ def main() -> None:
     # Vest.set with the virtual vest in the loop, as the simulator runs it: a 50 Hz clock
     multicbf = _multicbf_like(n, 3000, rng)
     in_loop = {}
-    for label, vv in (("fast path", VirtualVest), ("encoded frames", _FramedVest)):
+    for label, vv, proto in (("fast path", VirtualVest, "slots"), ("encoded frames", _FramedVest, "slots"),
+                             ("JSON", VirtualVest, "json")):
         best = float("inf")
         for _ in range(7):
             clock = [0.0]
-            v = Vest(layout, VirtualTransport(vv.from_layout(layout), clock=lambda c=clock: c[0]),
-                     keepalive_hz=0, install_signal_handlers=False)
+            v = Vest(layout, VirtualTransport(vv.from_layout(layout), clock=lambda c=clock: c[0], protocol=proto),
+                     keepalive_hz=0, install_signal_handlers=False, firmware="v1-json" if proto == "json" else "v1")
             v.open()
             t = time.perf_counter()
             for k, f in enumerate(multicbf):
@@ -162,6 +169,8 @@ def main() -> None:
     print(f"| fast path (commands to the emulator, no frames) | {in_loop['fast path']:.1f} | "
           f"{in_loop['fast path'] / base:.3f} |")
     print(f"| encoded frames (encode_ble + receive_ble, the byte-level route) | {base:.1f} | 1.000 |")
+    print(f"| JSON (the study's firmware, the default vest: encode_ble_json + the firmware's parse, "
+          f"a write per command) | {in_loop['JSON']:.1f} | {in_loop['JSON'] / base:.3f} |")
     print()
 
     lat20 = chain_unit_latency(19)
@@ -185,6 +194,22 @@ def main() -> None:
               f"{o.worst_s / nv.worst_s:.3f} |")
         print(f"| {pw} | chain part (write arrival -> unit) | {o.worst_wire_s * 1e3:.3f} | "
               f"{nv.worst_wire_s * 1e3:.3f} | {o.worst_wire_s / nv.worst_wire_s:.3f} |")
+
+    # issue 19: every control unit writes its chains one after another (EspSoftwareSerial); the
+    # figures before it assumed parallel lines; and the JSON firmware takes up to 7 objects a write
+    ideal = builtin_layout("ideal-32")
+    seq, par = full_update_latency(ideal), chains_in_parallel(ideal)
+    j1 = full_update_latency(layout, protocol="json", order="naive")
+    j7 = full_update_latency(layout, protocol="json", order="naive", json_per_write=7)
+    print("\n## Chains one after another (the firmware) against in parallel (the old model), and JSON batching\n")
+    print("| full update | figure | this model (ms) | baseline (ms) | ratio |")
+    print("|---|---|---:|---:|---:|")
+    print(f"| ideal-32, slots, 10 a write, farthest-first | chain part: one after another vs parallel | "
+          f"{seq.worst_wire_s * 1e3:.3f} | {par.worst_wire_s * 1e3:.3f} | {seq.worst_wire_s / par.worst_wire_s:.3f} |")
+    print(f"| ideal-32, slots, 10 a write, farthest-first | send -> last unit | {seq.worst_s * 1e3:.3f} | "
+          f"{par.worst_s * 1e3:.3f} | {seq.worst_s / par.worst_s:.3f} |")
+    print(f"| aerohaptix-32, JSON, layout order | 7 objects a write ({j7.writes} writes) vs 1 ({j1.writes}) | "
+          f"{j7.worst_s * 1e3:.3f} | {j1.worst_s * 1e3:.3f} | {j7.worst_s / j1.worst_s:.3f} |")
 
 
 if __name__ == "__main__":

@@ -419,7 +419,12 @@ class VirtualVest:
         data = bytes(payload)
         with self._lock:
             t = self._advance(t)
-            actions = decode_ble_json_write(data)
+            actions = _JSON_WRITES.get(data)
+            if actions is None:  # the same payloads come again and again: parse each once
+                actions = decode_ble_json_write(data)
+                if len(_JSON_WRITES) >= _SLOTS_MAX:
+                    _JSON_WRITES.clear()
+                _JSON_WRITES[data] = actions
             items: list[tuple[int, BleCommand, bytes]] = []
             notes: list[str] = []
             reports: list[CommandReport] = []
@@ -796,6 +801,7 @@ def _ble_command(chain: int, address: int, start: bool, duty: int, freq: int) ->
 
 _SLOTS: dict[bytes, tuple[int, BleCommand, bytes]] = {}
 _SLOTS_MAX = 1 << 16
+_JSON_WRITES: dict[bytes, list] = {}  # payload -> decode_ble_json_write(payload) (immutable actions)
 
 
 def _decode_slot(slot: bytes) -> tuple[int, BleCommand, bytes] | None:
