@@ -138,7 +138,7 @@ def scan(
     timeout: float = typer.Option(5.0, "--timeout", help="Seconds to listen."),
     as_json: Annotated[bool, json_option("the devices")] = False,
 ) -> None:
-    """List Bluetooth LE devices in range (the control unit advertises 'QT Py ESP32-S3')."""
+    """List Bluetooth LE devices in range (the study's control unit advertises 'FEATHER_ESP32', the toolkit's 'QT Py ESP32-S3')."""
 
     def run() -> None:
         try:
