@@ -9,7 +9,8 @@ The chain never acknowledges and can lose bytes, and a unit vibrates until told
 to stop, so the host is the only safety net:
 
 * a keep-alive thread re-sends the current state (running units every tick,
-  stopped ones a few per tick in rotation);
+  stopped ones a few per tick in rotation) where the firmware profile has one (the
+  slots profiles; the study's JSON firmware got only changes);
 * every actuator is stopped on close, on an exception in a ``with`` block, on
   SIGINT/SIGTERM/SIGHUP/SIGQUIT whichever thread opened the vest
   (:mod:`aerohaptix.vest.stop`), at interpreter exit, and when the transport fails (the
@@ -59,10 +60,10 @@ def order_commands(commands: Sequence[BleCommand], order: str = "farthest-first"
 
     ``farthest-first``: far addresses first, chains interleaved (sorted by
     address, highest first, then by chain; stable). A far unit's bytes need the
-    most hops, so starting them first lets them travel while the near units'
-    bytes queue behind them; interleaving spreads each BLE write over all
-    chains, whose lines run in parallel, and leaves the near (fast) units for
-    the last write. ``naive`` keeps the given order.
+    most hops, so they go out in the earliest writes and the near (fast) units
+    in the last one (the control unit writes the chains one after another, so
+    within a write the order only decides which command waits for which).
+    ``naive`` keeps the given order.
     """
     if order == "naive":
         return list(commands)
@@ -107,8 +108,9 @@ class Vest:
     Under a profile with ``changes_only`` (``v1-json``, the study's vest) the vest
     writes what the study's host wrote: at open the start-up units (the power
     converters) once and nothing else, then only changes; at close a stop to each
-    actuator still running, start-up units left on. Signals, transport failures and
-    :meth:`stop_all` still stop every actuator.
+    actuator still running, start-up units left on; :meth:`stop_all` stops what runs.
+    Signals, transport failures and a stop with the state unknown still stop every
+    actuator.
     """
 
     def __init__(
