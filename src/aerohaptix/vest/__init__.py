@@ -25,6 +25,7 @@ from aerohaptix.vest.layout import (
     load_layout,
     save_layout,
 )
+from aerohaptix.vest.opening import open_vest
 from aerohaptix.vest.transports import (
     BLE_LATENCY_S,
     HOP_PROCESSING_S,
@@ -37,6 +38,7 @@ from aerohaptix.vest.transports import (
     UnitState,
     VirtualTransport,
     VirtualVest,
+    WireLog,
     make_transport,
     wire_symbol,
 )
@@ -67,12 +69,14 @@ __all__ = [
     "VestError",
     "VirtualTransport",
     "VirtualVest",
+    "WireLog",
     "angles_from_direction",
     "builtin_layout",
     "direction_from_angles",
     "layout_to_json",
     "load_layout",
     "make_transport",
+    "open_vest",
     "order_commands",
     "save_layout",
     "wire_symbol",

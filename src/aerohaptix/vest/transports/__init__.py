@@ -12,6 +12,7 @@ from aerohaptix.vest.transports.base import (
     TRANSPORT_KINDS,
     Transport,
     TransportError,
+    WireLog,
     make_transport,
 )
 from aerohaptix.vest.transports.virtual import (
@@ -40,6 +41,7 @@ __all__ = [
     "UnitState",
     "VirtualTransport",
     "VirtualVest",
+    "WireLog",
     "make_transport",
     "wire_symbol",
 ]
