@@ -51,8 +51,11 @@ class _RefUnit:
         return UnitState(self.running, self.duty, self.freq, self.armed)
 
 
-def _reference(n, data, t0, fault):
+def _reference(n, data, t0, fault, clears=True):
     """The spec's 5 rules, one byte at a time through the whole chain.
+
+    ``clears``: rule 2 clears a pending start (the units since ed6a47d) or keeps it
+    (the study's units, receive_main.c at 84488ab lines 182-186).
 
     ``fault(hop, ordinal, symbol) -> symbol | None`` decides what reaches unit
     ``hop`` (``ordinal``: how many bytes reached that hop before). Returns the
@@ -82,7 +85,7 @@ def _reference(n, data, t0, fault):
             else:
                 addr = (b >> 1) & 0x3F
                 if addr:  # rule 2
-                    if u.armed:
+                    if u.armed and clears:
                         u.armed = False
                         events.append((k, t, "clear", u.state()))
                     b = (b & 0x81) | ((addr - 1) << 1)
@@ -134,11 +137,13 @@ def _emulator_corrupt(fault):
     seed=st.integers(0, 10**6),
     rate=st.sampled_from([0.0, 0.05, 0.2]),
     t0=st.floats(0, 10),
+    firmware=st.sampled_from(["v1", "v1-json"]),
 )
-def test_emulator_matches_reference_on_random_streams(n, data, seed, rate, t0):
+def test_emulator_matches_reference_on_random_streams(n, data, seed, rate, t0, firmware):
     fault = _fault_fn(seed, rate)
-    ref_units, ref_events = _reference(n, data, t0, fault)
-    vest = VirtualVest({2: n}, corrupt=_emulator_corrupt(fault))
+    clears = firmware_profile(firmware).address_clears_pending
+    ref_units, ref_events = _reference(n, data, t0, fault, clears)
+    vest = VirtualVest({2: n}, corrupt=_emulator_corrupt(fault), firmware=firmware)
     report = vest.receive_chain(2, bytes(data), t0)
     assert [vest.unit(2, k) for k in range(n)] == [u.state() for u in ref_units]
     got = sorted((e.address, e.time, e.kind, e.state) for e in report.events)
@@ -668,3 +673,28 @@ def test_a_transport_clock_never_runs_back_over_flights_faster_than_real_time(pl
         readings.append(tr.clock())
     assert readings == sorted(readings)
     assert tr.clock() >= readings[-1] and not isinstance(tr.clock.clock, _Shifted)  # one layer, not one a flight
+
+
+_json_piece = st.one_of(
+    st.binary(max_size=40).filter(lambda b: b"\n" not in b),
+    st.builds(lambda a, m, d, f, w: ('{"addr": %d, "mode": %d, "duty": %d, "freq": %d, "wave": %d}'
+                                     % (a, m, d, f, w)).encode(),
+              st.integers(-5, 300), st.integers(-1, 3), st.integers(-2, 20), st.integers(-1, 5), st.integers(-1, 2)),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(_json_piece, max_size=10))
+def test_json_control_unit_takes_any_write_as_the_firmware_does(pieces):
+    """Any write: never an exception, at most 7 pieces executed, each piece's bytes as its fields say."""
+    vest = _study_vest()
+    payload = b"\n".join(pieces)
+    rep = vest.receive_ble_json(payload, 0.0)
+    actions = decode_ble_json_write(payload)
+    assert len(actions) <= 7
+    assert [c.data for c in rep.commands] == [a.wire for a in actions if a.wire]
+    for a in actions:
+        if a.command is not None:
+            assert a.wire == a.command.to_chain().wire and 0 <= a.chain < 9
+        if a.note is None:  # a plain command: in range, exactly the study's object
+            assert a.command is not None
