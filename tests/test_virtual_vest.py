@@ -677,8 +677,7 @@ def test_a_transport_clock_never_runs_back_over_flights_faster_than_real_time(pl
 
 _json_piece = st.one_of(
     st.binary(max_size=40).filter(lambda b: b"\n" not in b),
-    st.builds(lambda a, m, d, f, w: ('{"addr": %d, "mode": %d, "duty": %d, "freq": %d, "wave": %d}'
-                                     % (a, m, d, f, w)).encode(),
+    st.builds(lambda a, m, d, f, w: f'{{"addr": {a}, "mode": {m}, "duty": {d}, "freq": {f}, "wave": {w}}}'.encode(),
               st.integers(-5, 300), st.integers(-1, 3), st.integers(-2, 20), st.integers(-1, 5), st.integers(-1, 2)),
 )
 

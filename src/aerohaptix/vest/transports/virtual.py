@@ -304,7 +304,7 @@ class VirtualVest:
             self._rand: Callable[[], float] = seed.random
         else:
             self._rand = random.Random(seed).random
-        self._line_busy: dict[int, float] = {}  # by chain, or -1: the control unit (sequential)
+        self._line_busy: dict[int, float] = {}  # by chain, and -1: the control unit's own timeline
         self._sequential = bool(self.firmware.sequential_chains)
         self.now = 0.0
         """The latest input time seen; inputs may not go back before it."""
@@ -594,10 +594,15 @@ class VirtualVest:
                 dropped += d
                 closed_form = not (self.byte_level or self.faults)
                 continue
-            lk = -1 if seq else chain
-            busy = line_busy.get(lk, 0.0)
+            busy = line_busy.get(chain, 0.0)
+            if seq:  # the control unit's one timeline: after its previous command, whatever the chain
+                cu = line_busy.get(-1, 0.0)
+                busy = cu if cu > busy else busy
             s = t if t > busy else busy
-            line_busy[lk] = s + B * len(wire)
+            end = s + B * len(wire)
+            line_busy[chain] = end
+            if seq:
+                line_busy[-1] = end
             a = cmd.address
             events: tuple[UnitEvent, ...] = ()
             if a < ch.n:
@@ -641,10 +646,15 @@ class VirtualVest:
         """
         B = BYTE_TIME_S
         p = self.hop_processing_s
-        lk = -1 if via_cu and self._sequential else chain
-        busy = self._line_busy.get(lk, 0.0)
+        seq = via_cu and self._sequential
+        busy = self._line_busy.get(chain, 0.0)
+        if seq:  # the control unit's timeline too (the line itself may be busy with adapter bytes)
+            busy = max(busy, self._line_busy.get(-1, 0.0))
         s = t if t > busy else busy
-        self._line_busy[lk] = s + B * len(wire)
+        end = s + B * len(wire)
+        self._line_busy[chain] = end
+        if seq:
+            self._line_busy[-1] = end
         ch = self._chains.get(chain)
         if ch is None:
             return CommandReport(chain, cmd, wire, t, s, ()), 0
