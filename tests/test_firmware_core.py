@@ -545,8 +545,8 @@ def test_python_mirror_parses_batches_as_the_c_core(lib, batch_parts, resync):
 def test_emulator_watchdog_mirrors_the_c_core(lib, steps):
     """Writes (or silence) at random times: the C core's chain bytes drive the same units off.
 
-    The core also trips once after boot with the host silent (``boot_trips``), which the
-    emulator does not model yet (see the strict xfail below)."""
+    The core also trips once after boot with the host silent (``boot_trips``): so does the
+    emulator (armed from boot until its first sweep)."""
     core = Core(lib, watchdog_ms=1000, chains=4)
     emu = VirtualVest(10, chains=range(4), watchdog_s=1.0)
     replay = VirtualVest(10, chains=range(4))  # fed the C core's chain bytes
@@ -564,11 +564,9 @@ def test_emulator_watchdog_mirrors_the_c_core(lib, steps):
         for chain, data in core.take():
             replay.receive_chain(chain, data, t_ms / 1000)
         assert set(emu.running()) == set(replay.running())
-    assert emu.watchdog_trips == core.stats.watchdog_trips - core.stats.boot_trips
+    assert emu.watchdog_trips == core.stats.watchdog_trips
 
 
-@pytest.mark.xfail(strict=True, reason="the emulator (virtual.py, owned elsewhere) does not model the "
-                   "core's boot state yet: armed at boot, one sweep of every address after the timeout")
 def test_emulator_trips_after_boot_with_the_host_silent_as_the_core(lib):
     core = Core(lib, watchdog_ms=1000, chains=4)
     emu = VirtualVest(10, chains=range(4), watchdog_s=1.0)

@@ -247,10 +247,13 @@ class VirtualVest:
     :data:`Corruptor`), applied before the random faults.
 
     ``watchdog_s``: the aerohaptix control-unit firmware's dead-man timer
-    (``firmware/control-unit``): while any unit was last told to start, no
-    accepted write for this long stops every unit ever addressed on every
-    chain, as that firmware does. ``None`` (default): the authors' firmware,
-    which has none. Simulated time passes on inputs and on :meth:`advance`.
+    (``firmware/control-unit``): while any unit was last told to start, or since
+    boot until the first sweep (units may still run from before a reset), no
+    write for this long stops every address (0..63) on every chain, twice, as
+    that firmware does. The emulator starts as a control unit that has just
+    booted: its boot sweep is taken as done before time 0 (the units start off).
+    ``None`` (default): the authors' firmware, which has none. Simulated time
+    passes on inputs and on :meth:`advance`.
     """
 
     def __init__(
@@ -445,7 +448,7 @@ class VirtualVest:
                     continue
                 items.append((act.chain, act.command, act.wire))
                 fed.append(items[-1])
-            if self.watchdog_s is not None and fed:
+            if self.watchdog_s is not None:  # any write feeds the timer (a bare "\n" is the heartbeat)
                 self._feed_watchdog(fed, t)
             if items:
                 dropped += self._dispatch(items, t, reports)
@@ -497,7 +500,7 @@ class VirtualVest:
         t = float(t)
         if t < self.now - 1e-12:
             raise ValueError(f"time went backwards: t={t!r} is before the last input {self.now!r}")
-        if self.watchdog_s is not None and self._cu_running:
+        if self.watchdog_s is not None and (self._cu_running or self._cu_unknown):
             self._check_watchdog(t)
         self.now = max(self.now, t)
         return t
@@ -516,16 +519,15 @@ class VirtualVest:
         """The reports of the latest stop-alls (dead-man timer and disconnects)."""
         self._cu_last_write = 0.0
         self._cu_running: set[tuple[int, int]] = set()
-        self._cu_max_addr: dict[int, int] = {}
+        # Armed from boot until the first sweep: units may run from before a reset.
+        self._cu_unknown = self.watchdog_s is not None
 
     def _feed_watchdog(self, items: Iterable[tuple[int, BleCommand, bytes]], t: float) -> None:
         """An accepted write at ``t``: what the control unit believes runs, and the timer fed."""
         self._cu_last_write = t
-        run, top = self._cu_running, self._cu_max_addr
+        run = self._cu_running
         for chain, cmd, _ in items:
             key = (chain, cmd.address)
-            if cmd.address > top.get(chain, -1):
-                top[chain] = cmd.address
             if cmd.start:
                 run.add(key)
             else:
@@ -539,15 +541,17 @@ class VirtualVest:
             self._stop_every_chain(max(due, self.now))
 
     def _stop_every_chain(self, t: float) -> EmulatorReport:
-        """Stops for every address ever commanded on every chain, twice (``CU_STOP_REPEATS``)."""
+        """Stops for every address (0..63) on every chain, twice (``cu_stop_all``), chain by chain."""
         items = [
             (chain, _ble_command(chain, a, False, 0, 0), bytes((a << 1,)))
-            for chain, top in sorted(self._cu_max_addr.items())
-            for a in range(top + 1)
+            for chain in sorted(self._chains)
+            for _ in range(2)  # CU_STOP_REPEATS
+            for a in range(MAX_ADDRESS + 1)
         ]
         reports: list[CommandReport] = []
-        dropped = self._dispatch(items + items, t, reports)
+        dropped = self._dispatch(items, t, reports)
         self._cu_running.clear()
+        self._cu_unknown = False
         report = _emulator_report(t, tuple(reports), None, dropped)
         self.watchdog_reports.append(report)
         return report
