@@ -5,8 +5,10 @@ import pandas as pd
 import pytest
 
 from aerohaptix.loop.metrics import (
+    AUTHORITY,
     compute_metrics,
     count_collision_events,
+    count_contact_episodes,
     crop_indices,
     trimmed_mean,
 )
@@ -103,6 +105,50 @@ def test_one_huge_frame_dominates_the_mean_but_not_the_robust_companions():
     assert m["input_disagreement_trim10"] == pytest.approx(trim_mean(crop, 0.1))
     assert trimmed_mean(np.array([])) == 0.0
     assert trimmed_mean(np.array([1.0, 2.0, 100.0]), 0.34) == 2.0
+    # the frame beyond the vehicle's authority is flagged, and the bounded mean caps it there
+    assert m["authority_frames"] == 1
+    capped = np.minimum(crop, AUTHORITY)
+    assert m["input_disagreement_bounded"] == pytest.approx(capped.mean())
+    assert m["input_disagreement_bounded"] < 1.6
+    assert compute_metrics(log, goal=50.0, authority=50000.0)["authority_frames"] == 0
+
+
+def test_the_vehicle_authority_is_its_speed_limit_over_its_time_constant():
+    from aerohaptix.sim import VehicleParams
+
+    v = VehicleParams()
+    assert AUTHORITY == pytest.approx(v.max_speed / v.tau)
+
+
+@pytest.mark.parametrize(
+    "t, collided, expected",
+    [
+        ([0.0, 0.02, 0.04], [0, 0, 0], 0),
+        ([0.0, 0.02, 0.04, 0.06], [1, 1, 1, 1], 1),
+        ([0.0, 0.5, 1.0, 1.5], [1, 0, 1, 1], 1),  # gaps of 1 s or less merge
+        ([0.0, 1.01, 1.03], [1, 1, 1], 2),  # more than 1 s apart: two episodes
+    ],
+)
+def test_contact_episodes_on_constructed_sequences(t, collided, expected):
+    assert count_contact_episodes(t, collided) == expected
+
+
+def test_a_wedged_contact_alternating_objects_is_one_episode_many_events():
+    """The issue's case: wedged between two bars, the collided object alternates frame to frame."""
+    n = 100
+    t = np.arange(n) * 0.02
+    col = np.zeros(n, bool)
+    col[20:60] = True
+    obj = np.full(n, -1)
+    obj[20:60] = np.where(np.arange(40) % 2, 7, 8)
+    assert count_collision_events(t, col, obj) == 40  # the authors' rule counts every switch
+    assert count_contact_episodes(t, col) == 1
+    q = np.column_stack([np.linspace(0, 60, n), np.zeros(n), np.zeros(n)])
+    m = compute_metrics(_log(q, np.tile([1.0, 0, 0], (n, 1)), col, obj, np.zeros((n, 3)), np.zeros((n, 3))))
+    assert (m["collision_events"], m["contact_episodes"]) == (40, 1)
+    assert m["collided_s"] == pytest.approx(40 * 0.02)
+    with pytest.raises(ValueError, match="equal lengths"):
+        count_contact_episodes(t, col[:3])
 
 
 def test_barrier_frames_count_frames_inside_inflated_obstacles_not_walls():

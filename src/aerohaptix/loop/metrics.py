@@ -10,6 +10,25 @@
 * Input disagreement: mean over the cropped frames of |u_safe - u_ref| of the
   global CBF, in every condition (NA included).
 
+Contacts counted as a person would count them (ours):
+
+* ``contact_episodes``: collided frames less than ``gap`` seconds (1 s) apart
+  belong to one episode, whatever the object: a drone wedged between two bars
+  that alternates between them frame to frame is one episode, where the
+  authors' rule counts every switch as an event;
+* ``collided_s``: the time spent in contact (each collided frame held until the
+  next frame).
+
+Physically bounded disagreement (ours; the primary disagreement measure, fixed
+before the held-out runs, docs/study.md):
+
+* ``authority_frames``: cropped frames with |u_safe - u_ref| above the vehicle's
+  authority (``authority``, m/s^2: its speed limit over its velocity time
+  constant, 5 / 0.25 = 20 for the simulated vehicle), corrections it cannot
+  deliver;
+* ``input_disagreement_bounded``: the mean of min(|u_safe - u_ref|, authority),
+  the authors' mean with each frame capped at what the vehicle can do.
+
 Robust companions (ours, not the authors'), reported beside the mean because
 one frame can dominate it: deep inside an inflated power-form barrier the
 barrier's gradient vanishes and |u_safe - u_ref| can reach 10^4 m/s^2 in a
@@ -31,10 +50,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix.cbf.presets import AUTHORITY
+
 __all__ = [
     "METRIC_NAMES",
     "compute_metrics",
+    "AUTHORITY",
     "count_collision_events",
+    "count_contact_episodes",
     "crop_indices",
     "inside_barrier",
     "metrics_from_arrays",
@@ -46,9 +69,13 @@ METRIC_NAMES: tuple[str, ...] = (
     "duration_s",
     "collision_events",
     "collided_frames",
+    "contact_episodes",
+    "collided_s",
     "input_disagreement",
     "input_disagreement_median",
     "input_disagreement_trim10",
+    "input_disagreement_bounded",
+    "authority_frames",
     "barrier_frames",
     "mean_speed_mps",
     "completed",
@@ -77,6 +104,28 @@ def count_collision_events(
     new = np.ones(len(idx), dtype=bool)
     new[1:] = (np.diff(tc) > gap) | (oc[1:] != oc[:-1])
     return int(new.sum())
+
+
+def count_contact_episodes(t: Sequence[float], collided: Sequence[bool], gap: float = 1.0) -> int:
+    """Contact episodes: collided frames at most ``gap`` seconds apart are one episode, whatever the object."""
+    t = np.asarray(t, dtype=float)
+    collided = np.asarray(collided, dtype=bool)
+    if len(t) != len(collided):
+        raise ValueError(f"count_contact_episodes: t and collided need equal lengths, got {len(t)}, {len(collided)}")
+    tc = t[collided]
+    if len(tc) == 0:
+        return 0
+    return int(1 + np.count_nonzero(np.diff(tc) > gap))
+
+
+def _collided_seconds(t: np.ndarray, collided: np.ndarray) -> float:
+    """Time in contact: each collided frame held until the next frame (the last one for a median frame)."""
+    if not collided.any():
+        return 0.0
+    dt = np.diff(t)
+    last = float(np.median(dt)) if len(dt) else 0.0
+    hold = np.append(dt, last)
+    return float(hold[collided].sum())
 
 
 def crop_indices(along: np.ndarray, command_norm: np.ndarray, goal: float = 50.0) -> tuple[int, int, bool]:
@@ -177,12 +226,13 @@ def inside_barrier(q: np.ndarray, barrier: Any) -> np.ndarray:
 
 
 def compute_metrics(
-    log: pd.DataFrame, goal: float = 50.0, gap: float = 1.0, *, barrier: Any = None
+    log: pd.DataFrame, goal: float = 50.0, gap: float = 1.0, *, barrier: Any = None,
+    authority: float = AUTHORITY,
 ) -> dict[str, float | int | bool]:
     """Metrics of one trial from its per-frame log (columns as written by ``run_trial``).
 
     ``barrier``: the scene's CBF obstacles (``scene.to_cbf(preset)``) for
-    ``barrier_frames`` (-1 without).
+    ``barrier_frames`` (-1 without); ``authority``: the vehicle's max_speed / tau.
     """
     need = ["t", "qx", "qy", "qz", "along", "vcmd_x", "vcmd_y", "vcmd_z", "collided", "collision_object",
             "u_ref_x", "u_ref_y", "u_ref_z", "u_safe_x", "u_safe_y", "u_safe_z"]
@@ -206,6 +256,7 @@ def compute_metrics(
         goal=goal,
         gap=gap,
         barrier=barrier,
+        authority=authority,
     )
 
 
@@ -223,12 +274,14 @@ def metrics_from_arrays(
     goal: float = 50.0,
     gap: float = 1.0,
     barrier: Any = None,
+    authority: float = AUTHORITY,
 ) -> dict[str, float | int | bool]:
     """The metrics of :func:`compute_metrics` from per-frame arrays (``q``, ``v_cmd``, ``u_*``: (n, 3)).
 
     A command counts as non-zero when ``|v_cmd| > 0`` or the yaw stick is past the
     authors' 0.3 dead band.  ``barrier``: the scene's CBF obstacles, for
-    ``barrier_frames`` (-1 without).
+    ``barrier_frames`` (-1 without).  ``authority``: the vehicle's max_speed / tau
+    (m/s^2) for ``authority_frames`` and ``input_disagreement_bounded``.
     """
     cmd = np.linalg.norm(v_cmd, axis=1)
     if yaw_input is not None:
@@ -249,9 +302,13 @@ def metrics_from_arrays(
         "duration_s": dur,
         "collision_events": count_collision_events(t, col, obj, gap),
         "collided_frames": int(np.count_nonzero(col)),
+        "contact_episodes": count_contact_episodes(t, col, gap),
+        "collided_s": _collided_seconds(t, col),
         "input_disagreement": dis,
         "input_disagreement_median": float(np.median(du)) if len(du) else 0.0,
         "input_disagreement_trim10": trimmed_mean(du),
+        "input_disagreement_bounded": float(np.minimum(du, authority).mean()) if len(du) else 0.0,
+        "authority_frames": int(np.count_nonzero(du > authority)),
         "barrier_frames": inside,
         "mean_speed_mps": dist / dur if dur > 0 else 0.0,
         "completed": bool(done),

@@ -31,7 +31,9 @@ from aerohaptix.study.session import SessionError, read_journal, session_state
 
 __all__ = ["collect_study", "write_collected"]
 
-_METRICS = ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement", "mean_speed_mps")
+_METRICS = ("distance_m", "duration_s", "collision_events", "collided_frames", "contact_episodes", "collided_s",
+            "input_disagreement", "input_disagreement_median", "input_disagreement_bounded", "authority_frames",
+            "mean_speed_mps")
 
 
 def _trial_metrics(folder: Path, rec: dict[str, Any]) -> dict[str, Any]:
