@@ -247,3 +247,23 @@ def test_dynamics_helpers() -> None:
     a, b = ecbf_rows(vals, np.array([1.0, 0, 0]), 6.0, 6.0)
     np.testing.assert_allclose(a, [[-1.0, 0, 0]])
     np.testing.assert_allclose(b, [-(0.0 + 6 * -1.0 + 6 * 1.0)])
+
+
+def test_nearly_contradictory_rows_ask_for_an_impossible_input_unless_bounded_by_the_vehicle():
+    """The 38,039 m/s^2 frame: two walls' rows push opposite ways and a third row's tiny z gradient
+    is the only way to satisfy all three, so the unbounded QP ('paper') answers 'optimal' with a
+    huge vertical input; the default preset's bounds (the vehicle's authority) cap it."""
+    from aerohaptix.cbf.presets import AUTHORITY, DEFAULT, PAPER
+
+    # u_x >= -0.5 and -u_x >= 2 contradict each other; the second row's (and the bar's) tiny z
+    # gradient is the only way out
+    a = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 1e-4], [0.0, -1.4248, 1e-4]])
+    b = np.array([-0.5, 2.0, 1.0])
+    u_ref = np.array([1.6, 0.1, 0.0])
+    free = solve_qp(a, b, u_ref, bounds=PAPER.bounds)
+    assert free.status == SolverStatus.OPTIMAL
+    assert np.linalg.norm(free.u_safe - u_ref) > 1e4  # "optimal", and no vehicle can follow it
+    bounded = solve_qp(a, b, u_ref, bounds=DEFAULT.bounds)
+    assert bounded.status == SolverStatus.RELAXED
+    assert np.linalg.norm(bounded.u_safe) <= AUTHORITY + 1e-9
+    assert np.linalg.norm(bounded.u_safe - u_ref) < AUTHORITY

@@ -14,7 +14,7 @@ from typing import Any
 from aerohaptix.cbf.barriers import CBFError
 from aerohaptix.cbf.dynamics import Bounds
 
-__all__ = ["DEFAULT", "PAPER", "PRESETS", "Preset", "get_preset"]
+__all__ = ["AUTHORITY", "DEFAULT", "PAPER", "PRESETS", "Preset", "get_preset"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,8 +86,16 @@ gate ``not np.allclose(u_safe, u_ref)`` on the rounded values and the force from
 them; walls in range strictly inside their extent; cylinder rotations ignored;
 frequency index 4 (the study's ``"freq": 2, "wave": 0``; docs/hardware.md)."""
 
+#: the simulated vehicle's authority (m/s^2): its speed limit over its velocity time constant,
+#: 5 m/s / 0.25 s (aerohaptix.sim.VehicleParams).  The default preset bounds every axis of the QP's
+#: input to AUTHORITY / sqrt(3), so |u_safe| never exceeds it: without a bound, rows that nearly
+#: contradict each other are satisfied through a tiny gradient component with an input no vehicle
+#: can follow (one such frame: 38,039 m/s^2, status "optimal").  ``paper`` keeps the authors' none.
+AUTHORITY = 20.0
+
 DEFAULT = Preset(
     name="default",
+    bounds=Bounds.symmetric(AUTHORITY / 3**0.5),
     barrier_form="pnorm",
     cover_corners=True,
     direction="nearest",
