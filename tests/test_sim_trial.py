@@ -31,16 +31,22 @@ def test_trial_is_deterministic_by_seed(condition):
                               c.log[["qx", "qy", "qz"]].to_numpy()[-1])
 
 
-# the assisted variants apply u_safe: the vehicle must never touch an obstacle or a wall
-@pytest.mark.parametrize("direction", ["forward", "right", "upward"])
+# the assisted variants apply u_safe: the vehicle must never touch an obstacle or a wall, and
+# gets through. Under the paper preset only where its barriers match the scene: in the upward
+# tunnel it builds each horizontal bar as a vertical column (ignore_rotations), which neither
+# covers the bar's ends nor leaves the shaft open
+@pytest.mark.parametrize("preset, direction", [("default", "forward"), ("default", "right"),
+                                               ("default", "upward"), ("paper", "forward"), ("paper", "right")])
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("condition", ["VSA", "FSA"])
-def test_assisted_flights_never_collide(direction, seed, condition):
+def test_assisted_flights_never_collide(preset, direction, seed, condition):
     scene = generate_scene(direction, seed)
-    r = run_trial(scene, condition, sample_operator(seed), seed=seed, max_time=60)
+    r = run_trial(scene, condition, sample_operator(seed), seed=seed, max_time=60, preset=preset)
     assert r.metrics["collided_frames"] == 0
     assert r.metrics["collision_events"] == 0
     assert r.log["along"].max() > 10.0  # it did fly
+    if preset == "default":
+        assert r.metrics["completed"]
 
 
 def test_unassisted_blind_flight_can_collide():
@@ -260,3 +266,26 @@ def test_a_reused_operator_object_repeats_the_flight_for_the_same_seed():
     b = run_trial(scene, "NA", op, seed=9, max_time=10)  # the same object, its generator already used
     cols = ["qx", "qy", "qz", "vcmd_x", "vcmd_y", "vcmd_z"]
     pd.testing.assert_frame_equal(a.log[cols], b.log[cols])
+
+
+def test_a_drone_wedged_between_two_bars_is_one_contact_episode():
+    """Two parallel bars 0.39 m apart, narrower than the drone (0.6 m wide): pushed into the gap and
+    rocked sideways, the drone touches one bar then the other; the authors' rule counts every switch
+    as a new event, the contact episode counts it once."""
+    from aerohaptix.sim.scene import Obstacle, Scene
+
+    r_bar, gap = 0.3, 0.39
+    yc = r_bar + gap / 2
+    scene = Scene(tunnel=replace(Tunnel(direction="forward"), length=15.0), name="wedge",
+                  obstacles=(Obstacle(0, "cylinder", (6.0, yc, 0.0), (r_bar, r_bar, 2.5), 2, "bar_a"),
+                             Obstacle(1, "cylinder", (6.0, -yc, 0.0), (r_bar, r_bar, 2.5), 2, "bar_b")))
+    assert gap < 2 * VehicleParams().radius
+    rock = _Scripted(lambda t: (2.0, 1.5 if int(t / 0.2) % 2 else -1.5, 0.0))
+    r = run_trial(scene, "NA", rock, seed=0, max_time=8.0)
+    m = r.metrics
+    names = set(r.log.loc[r.log["collided"], "collision_name"])
+    assert names == {"bar_a", "bar_b"}  # wedged: both bars touched
+    assert not m["completed"]  # the gap is narrower than the drone
+    assert m["collision_events"] > 10
+    assert m["contact_episodes"] == 1
+    assert m["collided_s"] == pytest.approx(m["collided_frames"] * 0.02)

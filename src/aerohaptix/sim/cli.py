@@ -67,7 +67,7 @@ def run(
     operator_seed: Annotated[int, operator_seed_option()] = 0,
     seed: Annotated[int, seed_option("Seed of the trial's random processes (perception and motor noise).")] = 0,
     param: Annotated[list[str] | None, typer.Option("--param", help="Override an operator parameter, NAME=VALUE (repeatable), e.g. cruise_speed=3.")] = None,
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # the study's STUDY_PRESET
     frame_rate: Annotated[float, typer.Option(help="Frames per second.")] = 50.0,
     substeps: Annotated[int, typer.Option(help="Integration sub-steps per frame.")] = 2,
     max_time: Annotated[float, typer.Option(help="Give up after this many seconds of flight.")] = 120.0,

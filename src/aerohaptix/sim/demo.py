@@ -27,7 +27,7 @@ def run_demo(
     out: str | Path = "aerohaptix-report",
     seed: int = 0,
     quick: bool = False,
-    preset: str = "paper",
+    preset: str = "default",  # aerohaptix.study.simulate.STUDY_PRESET
     conditions: tuple[str, ...] = DEMO_CONDITIONS,
     directions: tuple[str, ...] = ("forward", "right", "upward"),
     progress: bool = True,
@@ -88,7 +88,8 @@ def run_demo(
             bar.advance(task)
         bar.update(task, description="writing the report")
         notes = [
-            f"One simulated participant (seed {seed}), seeded scenes, CBF preset '{preset}'.",
+            f"One simulated participant (seed {seed}), seeded scenes, CBF preset '{preset}': "
+            + _PRESET_WHY.get(preset, "a preset given on the command line."),
             "NA: no feedback; FSC: force from the global CBF on a simulated Falcon; "
             "VSC: vibration from MultiCBF on a virtual vest (wire timing in the loop). "
             "Assistance is off in all three: the CBF only gives feedback, as in the paper.",
@@ -107,16 +108,20 @@ def run_demo(
                                 for r in results]})
         return written
     table = Table(title=f"aerohaptix demo (seed {seed}, {time.perf_counter() - t0:.1f} s)")
-    for col in ("tunnel", "cond.", "dist. m", "time s", "coll.", "coll. frames", "disagr.", "m/s", "end"):
+    for col in ("tunnel", "cond.", "dist. m", "time s", "coll.", "episodes", "contact s", "disagr.",
+                "bounded", "m/s", "end"):
         table.add_column(col, justify="right")
     for r in results:
         m = r.metrics
         table.add_row(r.scene.direction, r.condition, f"{m['distance_m']:.1f}", f"{m['duration_s']:.1f}",
-                      str(m["collision_events"]), str(m["collided_frames"]), f"{m['input_disagreement']:.2f}",
+                      str(m["collision_events"]), str(m["contact_episodes"]), f"{m['collided_s']:.2f}",
+                      f"{m['input_disagreement']:.2f}", f"{m['input_disagreement_bounded']:.2f}",
                       f"{m['mean_speed_mps']:.2f}", "yes" if m["completed"] else "no")
     console.print(table)
-    console.print("coll. = collision events; disagr. = mean |u_safe - u_ref| of the global CBF; "
-                  "end = reached the end of the tunnel")
+    console.print(f"preset '{preset}': {_PRESET_WHY.get(preset, 'given on the command line')}")
+    console.print("coll. = collision events (the authors' rule); episodes = contacts less than 1 s apart merged; "
+                  "disagr. = mean |u_safe - u_ref| of the global CBF; bounded = the same with each frame capped "
+                  "at the vehicle's authority (20 m/s^2); end = reached the end of the tunnel")
     console.print(f"report: {written['html'].resolve()}")
     from aerohaptix.cbf import _kernels
 
@@ -126,6 +131,14 @@ def run_demo(
     return written
 
 
+_PRESET_WHY = {
+    "default": "the study's default: barriers from the obstacles' true shapes (the upward tunnel's bars stay "
+               "horizontal bars) and a QP bounded by the vehicle's authority (docs/study.md, Which preset).",
+    "paper": "the authors' code as it rendered: every cylinder an infinite vertical column, so each of the "
+             "upward tunnel's horizontal bars cues as a column through the whole shaft (docs/study.md).",
+}
+
+
 def demo(
     out: Annotated[Path, out_option("Folder to write the report into.")] = Path("aerohaptix-report"),
     seed: Annotated[int, seed_option("Seed of the scenes and the simulated participant.")] = 0,
@@ -133,7 +146,7 @@ def demo(
     open_browser: Annotated[
         bool, typer.Option("--open", help="Open the report's index.html in a web browser when done.")
     ] = False,
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # the study's STUDY_PRESET
     csv: Annotated[bool, typer.Option("--csv", help="Also write each flight's per-frame log as CSV.")] = False,
     replays: Annotated[bool | None, typer.Option("--replays/--no-replays", help="Write each flight's static 3-D replay page (default: when viser is installed).")] = None,
     force: Annotated[bool, force_option()] = False,

@@ -143,7 +143,7 @@ def simulate(
     participants: Annotated[int, typer.Option("--participants", "-n", help="Simulated participants (ignored with --plan).")] = 12,
     seed: Annotated[int, seed_option("Study seed (plan, maps, operators, trials); the first of --seeds.")] = 0,
     seeds: Annotated[int, typer.Option(help="Fly the study with this many seeds and say in how many each hypothesis holds.")] = 1,
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # simulate.STUDY_PRESET
     plan_file: Annotated[Path | None, typer.Option("--plan", help="Follow this plan (from `design`) instead of drawing one.")] = None,
     workers: _WORKERS = 1,
     engine: _ENGINE = "process",
@@ -234,7 +234,7 @@ def sensitivity(
     params: Annotated[str, typer.Option(help="Comma-separated assumed operator parameters (default: all).")] = "",
     global_n: Annotated[int, typer.Option("--global", help="Also Sobol indices with this many base samples (a power of two; N (k + 2) studies); 0 = off.")] = 0,
     seeds: Annotated[int, typer.Option(help="Also fly the baseline with this many seeds.")] = 0,
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # simulate.STUDY_PRESET
     workers: _WORKERS = 1,
     engine: _ENGINE = "process",
     address: _ADDRESS = None,
@@ -406,7 +406,7 @@ def run(
     port: Annotated[str | None, port_option()] = None,
     ble_name: Annotated[str | None, ble_name_option()] = None,
     layout: Annotated[str, layout_option()] = "aerohaptix-32",
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # simulate.STUDY_PRESET
     practice_s: Annotated[float | None, typer.Option(help="Practice time per condition (default: the plan's, 300 s).")] = None,
     max_time: Annotated[float, typer.Option(help="Give up a trial after this many seconds.")] = 120.0,
     fast: Annotated[bool, typer.Option("--fast", help="Do not pace flights to the wall clock (sim world, simulated input).")] = False,

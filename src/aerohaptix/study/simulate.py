@@ -28,20 +28,25 @@ import pandas as pd
 
 from aerohaptix.study.design import CONDITIONS, DIRECTIONS, StudyPlan, _derive, make_plan
 
-__all__ = ["TRIAL_COLUMNS", "TrialsError", "flight_jobs", "load_trials", "save_trials", "simulate_study",
+__all__ = ["STUDY_PRESET", "TRIAL_COLUMNS", "TrialsError", "flight_jobs", "load_trials", "save_trials", "simulate_study",
            "study_plan", "trials_frame"]
+
+#: the CBF preset a simulated study (and the demo) flies unless told otherwise: ``default``, whose
+#: barriers follow the obstacles' true geometry (a horizontal bar stays a bar; the ``paper`` preset,
+#: as the authors' loader, makes every cylinder an infinite vertical column) and whose QP is bounded
+#: by the vehicle's authority (docs/study.md, "Which preset")
+STUDY_PRESET = "default"
 
 #: the columns of a trials table, in order (metrics as :mod:`aerohaptix.loop.metrics` computes them)
 TRIAL_COLUMNS: tuple[str, ...] = (
     "participant", "sequence", "condition", "direction", "block", "position", "index", "map", "map_seed",
     "probe_along_m", "operator_seed", "trial_seed", "map_bottleneck_m", "map_corridor_obstacles",
-    "distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
-    "input_disagreement_median", "input_disagreement_trim10", "barrier_frames", "mean_speed_mps",
+    "distance_m", "duration_s", "collision_events", "collided_frames", "contact_episodes", "collided_s",
+    "input_disagreement", "input_disagreement_median", "input_disagreement_trim10",
+    "input_disagreement_bounded", "authority_frames", "barrier_frames", "mean_speed_mps",
     "completed", "frames",
 )
-_METRICS = ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
-            "input_disagreement_median", "input_disagreement_trim10", "barrier_frames",
-            "mean_speed_mps", "completed", "frames")
+_METRICS = TRIAL_COLUMNS[TRIAL_COLUMNS.index("distance_m"):]
 _REQUIRED = ("participant", "condition", "direction")
 
 
@@ -62,8 +67,7 @@ def _show(v: Any) -> str:
     return repr(v.item() if isinstance(v, np.generic) else v)
 
 
-_COUNTS = ("collision_events", "collided_frames", "frames", "barrier_frames")
-_NON_NEGATIVE = ("distance_m", "duration_s", "input_disagreement", "mean_speed_mps")
+_COUNTS = ("collision_events", "collided_frames", "contact_episodes", "authority_frames", "frames", "barrier_frames")
 
 
 def _fly(job: dict[str, Any]) -> dict[str, Any]:
@@ -129,7 +133,7 @@ def flight_jobs(
     plan: StudyPlan,
     *,
     seed: int,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     max_time: float = 120.0,
     tunnel_length: float = 50.0,
     scene_config: dict[str, Any] | None = None,
@@ -182,7 +186,7 @@ def simulate_study(
     n_participants: int = 12,
     *,
     seed: int,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     conditions: Sequence[str] = CONDITIONS,
     directions: Sequence[str] = DIRECTIONS,
     progress: Callable[[int, int], None] | None = None,
@@ -280,9 +284,7 @@ def load_trials(
             v = df[col].iloc[i]
             raise TrialsError(f"{path}: row {i + 2}: field {col!r}: unknown {col} {_show(v)} "
                               f"(known: {', '.join(known)})", field=col, value=v)
-    for col in ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
-                "input_disagreement_median", "input_disagreement_trim10", "barrier_frames",
-                "mean_speed_mps", "frames"):
+    for col in (c for c in _METRICS if c != "completed"):
         if col not in df.columns:
             continue
         num = pd.to_numeric(df[col], errors="coerce")
