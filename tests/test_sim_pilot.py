@@ -5,16 +5,22 @@ import math
 import numpy as np
 import pytest
 
-from aerohaptix.sim.pilot import Observation, OperatorParams, SimulatedOperator, sample_operator
+from aerohaptix.sim.pilot import (
+    CRUISE_MEAN,
+    Observation,
+    OperatorParams,
+    SimulatedOperator,
+    sample_operator,
+)
 from aerohaptix.sim.scene import Obstacle, Scene, SceneError, Tunnel
 
 
 def test_sampled_participants_vary_within_documented_ranges():
     ps = [sample_operator(s) for s in range(40)]
     assert sample_operator(3) == sample_operator(3)
-    assert len({p.cruise_speed for p in ps}) == 40
+    assert len({p.cruise_speed for p in ps}) >= 36  # a few clip at the stick's 5 m/s
     for p in ps:
-        assert 1.5 <= p.cruise_speed <= 3.5
+        assert CRUISE_MEAN - 1.0 <= p.cruise_speed <= min(CRUISE_MEAN + 1.0, 5.0)
         assert 0.18 <= p.visual_rt <= 0.4
         assert 0.13 <= p.tactile_rt <= 0.3
         assert 2.0 <= p.memory <= 6.0
@@ -27,6 +33,10 @@ def test_bad_parameters_raise():
         OperatorParams(cruise_speed=9.0)
     with pytest.raises(SceneError, match="resist"):
         OperatorParams(resist=1.5)
+    with pytest.raises(SceneError, match="miss_rate"):
+        OperatorParams(miss_rate=2.0)
+    with pytest.raises(SceneError, match="falcon_gain"):
+        OperatorParams(falcon_gain=0.0)
     with pytest.raises(SceneError, match="device"):
         SimulatedOperator(device="joystick")
 
@@ -107,6 +117,53 @@ def test_steers_away_from_a_vibration_after_the_tactile_reaction_time():
     delay = round(0.1 / 0.02)
     assert all(abs(y) < 1e-12 for y in ys[:delay])
     assert ys[delay] == pytest.approx(-p.tactile_gain)  # full level: tactile_gain m/s to the right
+
+
+def test_backs_off_when_stuck_then_searches_sideways():
+    """Held in place (by something unseen, or wedged), the person reverses first instead of pushing on."""
+    p = OperatorParams(motor_noise=0.0, backoff_time=1.0, backoff_speed=1.0)
+    op = SimulatedOperator(p, seed=0, frame_rate=50.0)
+    op.reset(Scene(Tunnel(), ()))
+    cmds = [op.act(_obs(i * 0.02, np.zeros(3), np.zeros(0, bool))).v_cmd for i in range(250)]
+    fwd = np.array([c[0] for c in cmds])
+    side = np.array([math.hypot(c[1], c[2]) for c in cmds])
+    stall = int(np.argmax(fwd < 0))
+    assert abs(stall - 1.5 / 0.02) <= 1  # no progress for STALL_TIME noticed
+    assert (fwd[:stall] > 0).all()  # cruising until then
+    back = fwd[stall:stall + 50]
+    assert back == pytest.approx(np.full(50, -1.0))  # backing off at backoff_speed for backoff_time
+    assert (side[stall:stall + 50] > 1.0).all()  # and sliding sideways meanwhile
+    after = fwd[stall + 51:stall + 100]
+    assert (after >= 0).all() and after.max() <= p.speed_floor * p.cruise_speed + 1e-9
+
+
+def _felt_push(p, frames, seed=0, level=15):
+    d = np.array([[0.0, 1.0, 0.0]])  # an actuator on the left side
+    op = SimulatedOperator(p, seed=seed, directions=d, frame_rate=50.0)
+    op.reset(Scene(Tunnel(), ()))
+    # moving on along the tunnel (no stall), the vibration on throughout
+    return np.array([op.act(_obs(i * 0.02, (0.06 * i, 0.0, 0.0), np.zeros(0, bool), felt=np.array([level]))).v_cmd[1]
+                     for i in range(frames)])
+
+
+def test_response_to_a_vibration_that_stays_on_habituates():
+    base = dict(motor_noise=0.0, tactile_rt=0.1, theta_sd=0.0, phi_sd=0.0, centering_gain=0.0, miss_rate=0.0)
+    ys = _felt_push(OperatorParams(**base, habituation_s=10.0), 600)
+    k = round(0.1 / 0.02)
+    assert ys[k] == pytest.approx(-2.0)
+    # after 10 s of the same vibration the response is down to 1/e
+    assert ys[k + 500] == pytest.approx(-2.0 * math.exp(-1.0), rel=1e-6)
+    flat = _felt_push(OperatorParams(**base, habituation_s=0.0), 600)
+    assert flat[k:] == pytest.approx(np.full(600 - k, -2.0))
+
+
+def test_missed_cues_are_not_acted_on_and_occur_at_the_miss_rate():
+    base = dict(motor_noise=0.0, tactile_rt=0.0, theta_sd=0.0, phi_sd=0.0, centering_gain=0.0, habituation_s=0.0)
+    assert np.abs(_felt_push(OperatorParams(**base, miss_rate=1.0), 20)).max() < 1e-12
+    assert _felt_push(OperatorParams(**base, miss_rate=0.0), 20)[-1] == pytest.approx(-2.0)
+    # one onset per participant seed: the fraction missed is the miss rate (binomial, 400 onsets)
+    missed = sum(abs(_felt_push(OperatorParams(**base, miss_rate=0.3), 3, seed=s)[-1]) < 1e-12 for s in range(400))
+    assert abs(missed / 400 - 0.3) < 4 * math.sqrt(0.3 * 0.7 / 400)
 
 
 def _falcon_run(force, seconds, **kw):

@@ -68,6 +68,10 @@ FALCON_GAIN = 100.0  # m/s per metre of Falcon travel (assumption: half travel -
 FALCON_TRAVEL = 0.05  # m, the Falcon's usable half travel (a 4 in, 10.2 cm, cube workspace)
 FALCON_MAX_FORCE = 8.9  # N, the Falcon's rated peak force (about 2 lbf), as aerohaptix.teleop.falcon
 FALCON_SERVO_HZ = 1000.0  # the Falcon's force/position update rate
+#: mean preferred speed of the simulated participants (m/s), the one parameter calibrated: against the
+#: paper's task time (about 1 minute per condition of three 50 m tunnels), on two 6-participant
+#: studies (seeds 0 and 1) only (docs/sim.md, "Calibration and validation")
+CRUISE_MEAN = 4.3
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,12 @@ class OperatorParams:
     resist: float = 0.5  # fraction of the device force resisted after force_rt
     force_rt: float = 0.15  # s until the person reacts to a force
     motor_noise: float = 0.05  # signal-dependent stick noise (fraction of the command)
+    speed_floor: float = 0.3  # fraction of cruise kept when the way ahead is blocked (assumption)
+    backoff_speed: float = 1.0  # m/s backwards when stuck, before searching sideways (assumption)
+    backoff_time: float = 1.0  # s of backing off when stuck (assumption)
+    habituation_s: float = 30.0  # s: the response to a vibration that stays on decays with this constant (0: none)
+    miss_rate: float = 0.05  # probability that a vibration onset goes unnoticed (assumption)
+    falcon_gain: float = FALCON_GAIN  # m/s per metre of Falcon grip travel (assumption: half travel -> 5 m/s)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -100,8 +110,11 @@ class OperatorParams:
                 raise SceneError(f"operator.{f.name}: expected a finite number >= 0, got {v!r}")
         if self.cruise_speed <= 0 or self.cruise_speed > STICK_SPEED:
             raise SceneError(f"operator.cruise_speed: expected 0 < v <= 5 m/s, got {self.cruise_speed!r}")
-        if self.resist > 1:
-            raise SceneError(f"operator.resist: expected 0..1, got {self.resist!r}")
+        for name in ("resist", "speed_floor", "miss_rate"):
+            if getattr(self, name) > 1:
+                raise SceneError(f"operator.{name}: expected 0..1, got {getattr(self, name)!r}")
+        if self.falcon_gain <= 0:
+            raise SceneError(f"operator.falcon_gain: expected > 0, got {self.falcon_gain!r}")
         for name in ("hand_stiffness", "hand_mass"):
             if getattr(self, name) <= 0:
                 raise SceneError(f"operator.{name}: expected > 0, got {getattr(self, name)!r}")
@@ -118,7 +131,7 @@ def sample_operator(seed: int | np.random.Generator = 0) -> OperatorParams:
     """Draw one simulated participant's parameters (ranges and sources: docs/sim.md)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     return OperatorParams(
-        cruise_speed=_trunc(rng, 2.5, 0.4, 1.5, 3.5),
+        cruise_speed=_trunc(rng, CRUISE_MEAN, 0.4, CRUISE_MEAN - 1.0, min(CRUISE_MEAN + 1.0, STICK_SPEED)),
         lookahead=_trunc(rng, 2.5, 0.4, 1.5, 3.5),
         centering_gain=_trunc(rng, 0.6, 0.15, 0.2, 1.0),
         avoid_gain=_trunc(rng, 2.5, 0.5, 1.0, 4.0),
@@ -216,7 +229,10 @@ class SimulatedOperator:
         self._noise_i = 0
         self._progress: deque = deque(maxlen=max(int(round(self.STALL_TIME / dt)), 2))
         self._search_until = -math.inf
+        self._backoff_until = -math.inf
         self._search_dir = (0.0, 0.0, 0.0)
+        self._missed: set[int] = set()  # actuators whose current vibration went unnoticed
+        self._on_since: float | None = None  # since when something has been felt without a break
         self.n_known = 0
         self._hand_x = [0.0, 0.0, 0.0]  # grip position (m, Falcon axes: right, up, back)
         self._hand_v = [0.0, 0.0, 0.0]
@@ -298,13 +314,20 @@ class SimulatedOperator:
             # normal(0, theta_sd, m) followed by normal(0, phi_sd, m)
             m = len(onset)
             z = self.rng.standard_normal(2 * m).tolist()
+            miss = self.rng.random(m).tolist()  # drawn whatever miss_rate is: one stream for every value
             th_l, ph_l, per = self._theta_l, self._phi_l, self._perceived
             for j, k in enumerate(onset):
                 th = th_l[k] + (0.0 + p.theta_sd * z[j])
                 ph = ph_l[k] + (0.0 + p.phi_sd * z[m + j])
                 st = math.sin(th)
                 per[k] = (st * math.cos(ph), st * math.sin(ph), math.cos(th))
+                if miss[j] < p.miss_rate:
+                    self._missed.add(k)  # unnoticed until it stops and starts again
         self._prev_set = set(on_list)
+        if self._missed:
+            self._missed.intersection_update(on_list)
+            on_list = [k for k in on_list if k not in self._missed]
+            idx_on = np.asarray(on_list, dtype=np.int64)
         # the body-frame push away from what is felt: constant until the felt state changes
         if not on_list:
             self._push = [0.0, 0.0, 0.0]
@@ -401,7 +424,7 @@ class SimulatedOperator:
             lat[2] += g * u2
             # slow down when the way is blocked and close
             slow = cruise * gap / (0.5 * reach) if reach > 0 else 0.0
-            speed = min(speed, max(0.3 * cruise, slow))
+            speed = min(speed, max(p.speed_floor * cruise, slow))
         # stalled (blocked by something unseen, or held by the CBF): search sideways
         prog = self._progress
         prog.append(s_q)
@@ -412,22 +435,33 @@ class SimulatedOperator:
                 k0, k1 = self._cross
                 sd[k0], sd[k1] = math.cos(ang), math.sin(ang)
                 self._search_dir = (sd[0], sd[1], sd[2])
-                self._search_until = t + self.SEARCH_TIME
+                self._backoff_until = t + p.backoff_time
+                self._search_until = t + p.backoff_time + self.SEARCH_TIME
                 prog.clear()
         if t < self._search_until:
-            # searching: the person drops centring and obstacle steering and slides sideways
+            # stuck: the person backs off first, then slides sideways at the speed floor, dropping
+            # centring and obstacle steering meanwhile
             sd = self._search_dir
             lat = [self.SEARCH_SPEED * sd[0], self.SEARCH_SPEED * sd[1], self.SEARCH_SPEED * sd[2]]
+            speed = -p.backoff_speed if t < self._backoff_until else min(speed, p.speed_floor * cruise)
         des = lat
         des[a] += sgn * speed
         # 3. touch: steer away from felt vibrations
         yaw = obs.yaw
         c_y, s_y = math.cos(yaw), math.sin(yaw)
         if obs.felt is not None and self._felt(obs.felt) is not None:
+            if self._on_since is None:
+                self._on_since = t
             pb = self._push
+            if p.habituation_s > 0:
+                # habituation: a vibration that stays on draws less and less response
+                hw = math.exp(-(t - self._on_since) / p.habituation_s)
+                pb = [hw * pb[0], hw * pb[1], hw * pb[2]]
             des[0] += c_y * pb[0] - s_y * pb[1]
             des[1] += s_y * pb[0] + c_y * pb[1]
             des[2] += pb[2]
+        else:
+            self._on_since = None
         # world -> body
         d0, d1, d2 = des
         vb0, vb1, vb2 = c_y * d0 + s_y * d1, -s_y * d0 + c_y * d1, d2
@@ -468,7 +502,8 @@ class SimulatedOperator:
             # the force on the grip over this frame: the device's (held) minus the person's push-back
             fg = (f_now[0] - r * f_old[0], f_now[1] - r * f_old[1], f_now[2] - r * f_old[2])
             # where the person means to hold the grip: the stick command in Falcon axes (right, up, back)
-            k_m = STICK_SPEED / FALCON_GAIN
+            gain = p.falcon_gain
+            k_m = STICK_SPEED / gain
             aim = (-x1 * k_m, x2 * k_m, -x0 * k_m)
             ks, bs, inv_m = p.hand_stiffness, p.hand_damping, 1.0 / p.hand_mass
             hx, hv = self._hand_x, self._hand_v
@@ -485,9 +520,9 @@ class SimulatedOperator:
                         xk, vk = -FALCON_TRAVEL, max(vk, 0.0)
                 hx[k], hv[k] = xk, vk
             # grip position -> body FLU (forward, left, up) = (-back, -right, up), times the Falcon's gain
-            x0 = FALCON_GAIN * -hx[2] / STICK_SPEED
-            x1 = FALCON_GAIN * -hx[0] / STICK_SPEED
-            x2 = FALCON_GAIN * hx[1] / STICK_SPEED
+            x0 = gain * -hx[2] / STICK_SPEED
+            x1 = gain * -hx[0] / STICK_SPEED
+            x2 = gain * hx[1] / STICK_SPEED
         return OperatorCommand(
             v_cmd=np.array([x0 * STICK_SPEED, x1 * STICK_SPEED, x2 * STICK_SPEED]),
             yaw_input=0.0,

@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix.study.simulate import STUDY_PRESET
+
 __all__ = [
     "ASSUMED",
     "TESTS",
@@ -60,7 +62,7 @@ __all__ = [
 
 #: the operator parameters the model assumes (no source gives them), with a plausible range and why.
 ASSUMED: dict[str, tuple[float, float, str]] = {
-    "cruise_speed": (1.5, 3.5, "m/s; a 50 m tunnel in 14 to 33 s (sample_operator's range)"),
+    "cruise_speed": (3.3, 5.0, "m/s; sample_operator's range about the mean calibrated to the paper's task time"),
     "lookahead": (1.5, 3.5, "s of travel within which obstacles are avoided (sample_operator's range)"),
     "centering_gain": (0.2, 1.0, "1/s; below the several rad/s of tight compensatory tracking (McRuer & Jex 1967)"),
     "avoid_gain": (1.0, 4.0, "1/s per metre of missing clearance (sample_operator's range)"),
@@ -69,6 +71,12 @@ ASSUMED: dict[str, tuple[float, float, str]] = {
     "resist": (0.0, 1.0, "fraction of the Falcon's force resisted: 0 = yields fully, 1 = holds against it"),
     "hand_damping": (2.0, 12.0, "N s/m of the hand on the Falcon grip; one measured arm: 6.45 N s/m "
                      "(van Beek et al. 2015), the spread is assumed"),
+    "speed_floor": (0.1, 0.6, "fraction of cruise kept when the way is blocked"),
+    "backoff_speed": (0.0, 2.0, "m/s backwards when stuck; 0 = stops and searches without backing off"),
+    "backoff_time": (0.0, 2.0, "s of backing off when stuck; 0 = no back-off, the sideways search at once"),
+    "habituation_s": (5.0, 120.0, "s time constant of the fading response to a vibration that stays on"),
+    "miss_rate": (0.0, 0.3, "probability that a vibration onset goes unnoticed"),
+    "falcon_gain": (50.0, 200.0, "m/s per metre of Falcon grip travel (half travel gives 2.5 to 10 m/s)"),
 }
 
 #: (hypothesis, metric, factor, predicted lower level, predicted higher level)
@@ -256,7 +264,7 @@ def seed_robustness(
     n_participants: int = 12,
     *,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     band: Any = None,
     quick: bool = False,
     max_time: float | None = None,
@@ -354,7 +362,7 @@ def one_at_a_time(
     n_participants: int = 12,
     *,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     band: Any = None,
     quick: bool = False,
     max_time: float | None = None,
@@ -437,7 +445,7 @@ def sobol(
     n_participants: int = 12,
     *,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     band: Any = None,
     quick: bool = False,
     max_time: float | None = None,
