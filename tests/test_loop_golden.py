@@ -1,10 +1,12 @@
 """The one frame pipeline reproduces the simulated trials recorded before it existed, bit for bit.
 
-tests/data/golden_trials.json was written by tests/data/make_golden_trials.py from
-the code before the frame moved to aerohaptix.loop (commit f192fb3): metrics and a
-digest of the per-frame log (state, input, u_ref, u_safe, force, collisions,
-vest commands, wire latency, every level and felt column) for every condition on
-four fixed scenes, two presets and fixed seeds.
+tests/data/golden_trials.json was written by tests/data/make_golden_trials.py: first
+from the code before the frame moved to aerohaptix.loop (commit f192fb3), and again,
+on purpose, when issue 20 changed the simulated operator and the default preset (the
+script's docstring says why): metrics and a digest of the per-frame log (state,
+input, u_ref, u_safe, force, collisions, vest commands, wire latency, every level
+and felt column) for every condition on four fixed scenes, both presets as they
+are now and fixed seeds.
 """
 
 from __future__ import annotations
@@ -30,27 +32,14 @@ def layout():
     return load_layout(_mk.LAYOUT)
 
 
-# The paper cases were recorded before issue 8 gave the paper preset the authors' exact ties on raw
-# directions, 3-decimal rounding and rounded gate, strict wall extents, vertical cylinders and frequency
-# index 4 (each checked against frames recorded from the authors' code in test_authors_conformance.py).
-# This test checks the frame pipeline, so it replays them with those fields as they were recorded;
-# every other field, and the default cases, are untouched.
-_PAPER_AS_RECORDED = {"tie_tol": 1e-9, "raw_directions": False, "direction_decimals": None, "decimals": None,
-                      "strict_extent": False, "ignore_rotations": False, "frequency": 2}
-
-
 @pytest.mark.parametrize("case", GOLDEN, ids=lambda c: f"{c['direction']}-{c['preset']}-{c['condition']}")
-def test_trial_matches_golden(case, layout, monkeypatch):
-    from aerohaptix.cbf import PRESETS
+def test_trial_matches_golden(case, layout):
     from aerohaptix.sim import load_scene, run_trial, sample_operator
-
-    if case["preset"] == "paper":
-        monkeypatch.setitem(PRESETS, "paper", PRESETS["paper"].replace(**_PAPER_AS_RECORDED))
 
     scene = load_scene(_mk.scene_path(case["direction"], case["scene_seed"]))
     res = run_trial(scene, case["condition"], sample_operator(case["operator_seed"]), seed=case["seed"],
                     preset=case["preset"], layout=layout)
     assert res.frames == case["frames"]
-    # the authors' metrics bit for bit; metrics added since (robust companions) are not in the golden file
+    # the recorded metrics bit for bit (the authors' and, since issue 20, contacts and bounded disagreement)
     assert {k: res.metrics[k] for k in case["metrics"]} == case["metrics"]
     assert _mk.log_digest(res.log) == case["log_digest"]

@@ -10,7 +10,12 @@ Recorded on 2026-12-17 from commit f192fb3, before the frame pipeline moved to
 and FSA cases were recorded again on branch ``simstudy`` when the simulated
 operator's hand on the Falcon became a mass-spring-damper (docs/sim.md, rule 4):
 ``python tests/data/make_golden_trials.py FSC FSA`` re-records only those
-conditions and keeps the others as they were.
+conditions and keeps the others as they were.  Every case was recorded again on branch
+``h20`` (issue 20), on purpose: the simulated operator changed (cruise speed calibrated to the
+paper's task time, back-off when stuck, cue habituation and missed cues, docs/sim.md) and the
+default preset's QP is bounded by the vehicle's authority, so every flight differs; an upward
+case under the default preset (its barriers follow the bars' true axes) was added, and the
+contact and bounded metrics are kept beside the authors'.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ CASES = [  # (direction, scene seed, preset, trial seed, operator seed)
     ("right", 12, "paper", 2, 4),
     ("upward", 13, "paper", 3, 5),
     ("forward", 14, "default", 4, 6),
+    ("upward", 13, "default", 5, 7),
 ]
 DIGEST_COLUMNS = ("t", "qx", "qy", "qz", "vx", "vy", "vz", "yaw", "vcmd_x", "vcmd_y", "vcmd_z", "yaw_input",
                   "u_ref_x", "u_ref_y", "u_ref_z", "u_safe_x", "u_safe_y", "u_safe_z", "force_x", "force_y",
@@ -36,7 +42,9 @@ DIGEST_COLUMNS = ("t", "qx", "qy", "qz", "vx", "vy", "vz", "yaw", "vcmd_x", "vcm
 
 
 _AUTHORS_METRICS = ("distance_m", "duration_s", "collision_events", "collided_frames", "input_disagreement",
-                    "mean_speed_mps", "completed", "frames")
+                    "mean_speed_mps", "completed", "frames",
+                    # ours, kept since issue 20
+                    "contact_episodes", "collided_s", "authority_frames", "input_disagreement_bounded")
 
 
 def log_digest(log) -> str:
