@@ -34,14 +34,18 @@ The model (documented with its sources in docs/sim.md) has four parts:
 
 Two plain behaviours keep the person from freezing: bumping into an obstacle
 makes it known (felt, not seen), and when the drone has made less than 0.3 m of
-progress in 1.5 s the person searches sideways in a random direction for 2 s
-(dropping centring and obstacle steering meanwhile).
+progress in 1.5 s the person backs off (``backoff_speed`` for ``backoff_time``),
+then searches sideways in a random direction for 2 s (dropping centring and
+obstacle steering meanwhile).  Vibration cues are missed at onset with
+probability ``miss_rate``, and the response to one that stays on fades with
+``habituation_s``.
 
 A small signal-dependent motor noise (``motor_noise`` of the command's size)
 is added to the stick.  Every random draw comes from the operator's own seeded
 generator.  The parameters are drawn per simulated participant by
 :func:`sample_operator` from ranges taken from the human-factors literature;
-they are never fitted to the paper's results.
+none is fitted to the paper's results; only the mean cruise speed is calibrated,
+to the paper's task time (:data:`CRUISE_MEAN`).
 """
 
 from __future__ import annotations
