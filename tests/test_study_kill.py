@@ -49,7 +49,9 @@ def _kill9(proc: subprocess.Popen) -> None:
 
 
 def test_kill_in_a_trial_a_probe_and_a_form_then_resume(tmp_path: Path) -> None:
-    plan = make_plan(1, seed=2, probe_range=(5, 9))
+    # probes at 25-35 m of 50 (7.5-10.5 m of the quick 15 m tunnel): the calibrated simulated
+    # operator cruises at about 4 m/s, so the kill in the air lands well before the probe
+    plan = make_plan(1, seed=2, probe_range=(25, 35))
     save_plan(plan, tmp_path / "plan.json")
     journal = tmp_path / "P01" / "journal.jsonl"
 
