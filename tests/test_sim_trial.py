@@ -78,7 +78,9 @@ def test_log_has_the_authors_fields_levels_and_costs():
     first_felt = int(np.argmax((felt > 0).any(axis=1)))
     assert first_felt > first_sent
     lat = log["vest_wire_latency_s"].dropna()
-    assert (lat > 0.014).all() and (lat < 0.1).all()  # Bluetooth 14 ms plus the chain
+    # Bluetooth 14 ms plus the chain; the study's JSON firmware takes one command a write (stops
+    # twice), so a frame that changes several actuators queues a few writes behind each other
+    assert (lat > 0.014).all() and (lat < 0.3).all()
     # the metrics are recomputable from the log
     assert compute_metrics(log, goal=20.0, barrier=r.scene.to_cbf("paper")) == r.metrics
     assert r.metrics["barrier_frames"] >= 0
