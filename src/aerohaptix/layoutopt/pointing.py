@@ -366,7 +366,8 @@ class PointingServer:
     ``port=0`` picks a free port (see :attr:`port`).  Binding to a non-loopback host
     needs ``allow_remote=True``: anyone who can reach the port can record directions.
     Browsers may only open the WebSocket from this server's own page (Origin check);
-    trackers that send no Origin header are accepted.
+    trackers that send no Origin header are accepted; a foreign ``Host`` (DNS
+    rebinding) is refused on every path (:mod:`aerohaptix._webguard`).
     """
 
     def __init__(self, hub: PointingHub, host: str = "127.0.0.1", port: int = DEFAULT_HTTP_PORT,
@@ -409,19 +410,19 @@ class PointingServer:
         self._thread.start()
         return self
 
-    def _allowed_origins(self) -> set[str]:
-        names = {self.host, "localhost", "127.0.0.1", "[::1]"}
-        return {f"http://{n}:{self.port}" for n in names}
-
     def _process_request(self, connection: Any, request: Any) -> Any:
         from websockets.datastructures import Headers
         from websockets.http11 import Response
 
+        from aerohaptix._webguard import header_refusal
+
+        local = connection.local_address
+        why = header_refusal(request.headers.get_all("Host"), request.headers.get_all("Origin"),
+                             bound=self.host, port=self.port, local_address=str(local[0]) if local else None)
+        if why is not None:  # a foreign Host (DNS rebinding) or another page's Origin
+            return connection.respond(403, f"forbidden: {why}\n")
         path = request.path.split("?", 1)[0]
         if path == "/ws":
-            origin = request.headers.get("Origin")
-            if origin is not None and origin not in self._allowed_origins():
-                return connection.respond(403, f"origin {origin} not allowed\n")
             return None
         name = {"/": "pointing.html", "/index.html": "pointing.html", "/pointing.js": "pointing.js"}.get(path)
         if name is not None:

@@ -131,7 +131,7 @@ def validate_responses(
             raise QuestionnaireError(f"{row}: field 'direction': item {item} is asked once per condition, expected it empty, got {dirn!r}")
         try:
             v = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond any float
             v = np.nan
         if not np.isfinite(v) or v != round(v) or not (lo <= v <= hi) or (round(v) - lo) % step:
             what = {"tlx": "0..100 in steps of 5", "tlx_weight": "an integer 0..5", "likert": "an integer 1..7",

@@ -8,9 +8,11 @@
   Replies ``{"ok": true}`` or ``{"ok": false, "error": "..."}`` (HTTP 400).
 
 Loopback only unless ``allow_remote`` (anyone who reaches the port can answer
-for the participant).  POSTs need ``Content-Type: application/json`` and, when the
-browser sends an ``Origin``, this server's own origin, so another web page open
-in the same browser cannot answer or abort.
+for the participant).  POSTs need ``Content-Type: application/json``.  Every
+request needs a ``Host`` naming this server's address and, when the browser sends
+an ``Origin``, this server's own origin (:mod:`aerohaptix._webguard`), so another
+web page open in the same browser can neither answer, abort, nor read ``/state``
+(DNS rebinding).  A malformed request gets a 4xx reply; the server goes on.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from typing import Any
 
+from aerohaptix._webguard import header_refusal
 from aerohaptix.layoutopt.pointing import _check_listen
 from aerohaptix.study.session import SessionHub
 
@@ -47,9 +50,6 @@ class SessionServer:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{host}:{self.port}/"
 
-    def _origins(self) -> set[str]:
-        return {f"http://{n}:{self.port}" for n in (self.host, "localhost", "127.0.0.1", "[::1]")}
-
     def start(self) -> SessionServer:
         server = self
 
@@ -66,7 +66,36 @@ class SessionServer:
                 self.end_headers()
                 self.wfile.write(body)
 
+            def _refused(self) -> bool:
+                """Answer 403 for a foreign Host (DNS rebinding) or Origin; True when refused."""
+                why = header_refusal(self.headers.get_all("Host") or [], self.headers.get_all("Origin") or [],
+                                     bound=server.host, port=server.port,
+                                     local_address=str(self.connection.getsockname()[0]))
+                if why is not None:
+                    self._send(403, json.dumps({"ok": False, "error": why}).encode())
+                return why is not None
+
+            def _body(self) -> tuple[Any, tuple[int, str] | None]:
+                """The request's JSON body, or the error reply (code, text) for a malformed one."""
+                raw = self.headers.get("Content-Length")
+                try:
+                    n = int(raw if raw is not None else 0)
+                except ValueError:
+                    return None, (400, f"Content-Length {raw!r} is not a number")
+                if n < 0:
+                    return None, (400, f"Content-Length {raw!r} is negative")
+                if n > _MAX_BODY:
+                    return None, (413, "body too large")
+                try:
+                    return json.loads(self.rfile.read(n) or b"null"), None
+                except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
+                    return None, (400, f"not JSON ({exc})")
+                except RecursionError:
+                    return None, (400, "not JSON (nested too deep)")
+
             def do_GET(self) -> None:  # noqa: N802 - http.server's name
+                if self._refused():
+                    return
                 path = self.path.split("?", 1)[0]
                 if path in ("/", "/index.html"):
                     self._send(200, server._page, "text/html; charset=utf-8")
@@ -77,26 +106,26 @@ class SessionServer:
 
             def do_POST(self) -> None:  # noqa: N802
                 path = self.path.split("?", 1)[0]
-                origin = self.headers.get("Origin")
-                if origin is not None and origin not in server._origins():
-                    return self._send(403, json.dumps({"ok": False, "error": f"origin {origin} not allowed"}).encode())
+                if self._refused():
+                    return
                 if not (self.headers.get("Content-Type") or "").startswith("application/json"):
                     return self._send(415, b'{"ok": false, "error": "expected Content-Type: application/json"}')
-                n = int(self.headers.get("Content-Length") or 0)
-                if n > _MAX_BODY:
-                    return self._send(413, b'{"ok": false, "error": "body too large"}')
-                try:
-                    msg = json.loads(self.rfile.read(n) or b"null")
-                except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                    return self._send(400, json.dumps({"ok": False, "error": f"not JSON ({exc})"}).encode())
+                msg, bad = self._body()
+                if bad is not None:
+                    self.close_connection = True  # the unread body must not be taken for a request
+                    return self._send(bad[0], json.dumps({"ok": False, "error": bad[1]}).encode())
                 if not isinstance(msg, dict):
                     return self._send(400, b'{"ok": false, "error": "expected a JSON object"}')
-                if path == "/answer":
-                    reply = server.hub.submit(msg.get("seq"), msg.get("kind"), msg.get("data"))
-                elif path == "/control":
-                    reply = server.hub.control(msg.get("action"))
-                else:
-                    return self._send(404, b'{"ok": false, "error": "not found"}')
+                try:
+                    if path == "/answer":
+                        reply = server.hub.submit(msg.get("seq"), msg.get("kind"), msg.get("data"))
+                    elif path == "/control":
+                        reply = server.hub.control(msg.get("action"))
+                    else:
+                        return self._send(404, b'{"ok": false, "error": "not found"}')
+                except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+                    # an answer the hub cannot take is the sender's error, never the server's end
+                    reply = {"ok": False, "error": f"bad answer ({type(exc).__name__}: {exc})"}
                 self._send(200 if reply.get("ok") else 400, json.dumps(reply).encode())
 
         try:

@@ -426,6 +426,7 @@ class SessionResult:
 
 def _probe_validator(truth: Any) -> Callable[[Any], Any]:
     from aerohaptix.study.probe import score_probe
+    from aerohaptix.study.questionnaires import ITEMS
 
     def check(data: Any) -> dict[str, Any]:
         if not isinstance(data, dict):
@@ -437,8 +438,9 @@ def _probe_validator(truth: Any) -> Callable[[Any], Any]:
             out = {}
             for k in ("sa_visual", "sa_haptic"):
                 v = man.get(k)
-                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                    raise SessionError(f"probe answer: field 'manual.{k}': expected a count >= 0, got {v!r}",
+                _, lo, hi, _ = ITEMS[k]  # one schema: the answers reader's bounds
+                if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                    raise SessionError(f"probe answer: field 'manual.{k}': expected a count {lo}..{hi}, got {v!r}",
                                        field=k, value=v)
                 out[k] = v
             return {"answer": {"manual": out, "note": str(data.get("note", ""))[:2000]},

@@ -40,6 +40,10 @@ def start_server(host: str = "127.0.0.1", port: int = DEFAULT_PORT, *, allow_rem
         raise ViewError(str(exc).replace("allow_remote=True", "--allow-remote (allow_remote=True)"),
                         field=field, value=host if field == "host" else port) from None
     viser = require("viser", extra="view", purpose="the browser view")
+    from aerohaptix.view import _guard
+
+    _guard.check_bindable(what, host)
+    _guard.install()  # Host and Origin check: no other web page reads or drives this one
     try:
         # viser prints a banner with rich; keep the command line to our own lines
         with contextlib.redirect_stdout(io.StringIO()):

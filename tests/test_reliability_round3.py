@@ -1,0 +1,118 @@
+"""Issue 23's probes, each as the hostile or clumsy user ran it: every one ends as the README promises.
+
+(One line naming the file, field and value, exit 2; or exit 1 naming the file;
+a server answers 4xx and goes on; signals 128 + n with the vest stopped.)
+"""
+
+from __future__ import annotations
+
+import http.client
+import json
+import socket
+
+import pytest
+
+# ------------------------------------------------------------------ study session server
+
+
+@pytest.fixture()
+def form_server():
+    """A session server showing the post-condition form, as ``study run`` does."""
+    from aerohaptix.study.design import make_plan
+    from aerohaptix.study.server import SessionServer
+    from aerohaptix.study.session import SessionHub, _form_validator
+
+    hub = SessionHub()
+    seq = hub.show({"kind": "form"}, {"form": _form_validator("P01", "VSC", make_plan(2))})
+    with SessionServer(hub, port=0) as s:
+        yield s, hub, seq
+
+
+def _raw(port: int, request: bytes, timeout: float = 5.0) -> bytes:
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as sock:
+        sock.sendall(request)
+        out = b""
+        try:
+            while chunk := sock.recv(65536):
+                out += chunk
+        except TimeoutError:
+            pass
+        return out
+
+
+def _post_raw(port: int, body: bytes, length: str) -> bytes:
+    head = (f"POST /answer HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {length}\r\nConnection: close\r\n\r\n").encode()
+    return _raw(port, head + body)
+
+
+def _alive(port: int) -> bool:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    try:
+        conn.request("GET", "/state")
+        return conn.getresponse().status == 200
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize("length", ["abc", "-1", "1e3", ""])
+def test_study_server_answers_a_bad_content_length_with_400_and_goes_on(form_server, length) -> None:
+    s, _, _ = form_server
+    reply = _post_raw(s.port, b'{"seq": 1}', length)
+    assert reply.startswith(b"HTTP/1.0 400") or reply.startswith(b"HTTP/1.1 400"), reply[:80]
+    assert b"Content-Length" in reply
+    assert _alive(s.port)
+
+
+def test_study_server_answers_deep_json_with_400_and_goes_on(form_server) -> None:
+    s, _, _ = form_server
+    body = b"[" * 100_000 + b"]" * 100_000
+    reply = _post_raw(s.port, body, str(len(body)))
+    assert b" 400 " in reply.split(b"\r\n", 1)[0], reply[:80]
+    assert b"nested too deep" in reply
+    assert _alive(s.port)
+
+
+def _form(mental: object) -> dict:
+    from aerohaptix.study.forms import TLX_PAIRS, pair_key
+    from aerohaptix.study.questionnaires import LIKERT_QUESTIONS, TLX_SUBSCALES
+
+    return {"tlx": {s: (mental if s == "mental" else 50) for s in TLX_SUBSCALES},
+            "pairs": {pair_key(a, b): a for a, b in TLX_PAIRS},
+            "likert": dict.fromkeys(LIKERT_QUESTIONS, 4)}
+
+
+@pytest.mark.parametrize("mental", ["1e100", "1" + "0" * 400, "1e400", "-0.0e999"])
+def test_study_server_refuses_huge_tlx_values_naming_the_field(form_server, mental) -> None:
+    s, hub, seq = form_server
+    body = json.dumps({"seq": seq, "kind": "form", "data": _form(0)}).replace('"mental": 0', f'"mental": {mental}')
+    reply = _post_raw(s.port, body.encode(), str(len(body)))
+    status = reply.split(b"\r\n", 1)[0]
+    if mental == "-0.0e999":  # that is 0: a valid rating
+        assert b" 200 " in status, reply
+        return
+    assert b" 400 " in status, reply[:200]
+    assert b"tlx_mental" in reply
+    assert _alive(s.port)
+
+
+def test_manual_probe_counts_the_runner_accepts_are_counts_the_reader_accepts() -> None:
+    import pandas as pd
+
+    from aerohaptix.study.questionnaires import ITEMS, QuestionnaireError, validate_responses
+    from aerohaptix.study.session import SessionError, _probe_validator
+
+    check = _probe_validator(truth=None)
+    hi = ITEMS["sa_visual"][2]
+    for n in (0, hi):
+        v = check({"manual": {"sa_visual": n, "sa_haptic": 0}})["score"]["sa_visual"]
+        table = pd.DataFrame([{"participant": "P1", "condition": "VSC", "direction": "forward",
+                               "item": "sa_visual", "value": v}])
+        assert int(validate_responses(table)["value"][0]) == n
+    for n in (hi + 1, 5000):
+        with pytest.raises(SessionError, match=rf"manual\.sa_visual.*{n}"):
+            check({"manual": {"sa_visual": n, "sa_haptic": 0}})
+        table = pd.DataFrame([{"participant": "P1", "condition": "VSC", "direction": "forward",
+                               "item": "sa_visual", "value": n}])
+        with pytest.raises(QuestionnaireError):
+            validate_responses(table)
