@@ -10,6 +10,7 @@ import http.client
 import json
 import socket
 
+import numpy as np
 import pytest
 
 # ------------------------------------------------------------------ study session server
@@ -116,3 +117,94 @@ def test_manual_probe_counts_the_runner_accepts_are_counts_the_reader_accepts() 
                                "item": "sa_visual", "value": n}])
         with pytest.raises(QuestionnaireError):
             validate_responses(table)
+
+
+# ------------------------------------------------------------------ MAVLink bridge: the huge-sector stream
+
+
+def test_a_sector_wider_than_the_circle_or_too_many_sectors_is_refused_naming_the_field() -> None:
+    from aerohaptix.bridge.frames import sector_directions
+    from aerohaptix.bridge.sensing import Pose, SensingError, obstacle_distance_points
+
+    pose = Pose(np.zeros(3), np.eye(3), 0.0)
+    kw = dict(increment=0, angle_offset=0.0, min_distance=10, max_distance=1000, frame=12, pose=pose)
+    for width in (1e5, 3.4e38, -361.0):
+        with pytest.raises(SensingError, match=r"OBSTACLE_DISTANCE\.increment.*360"):
+            obstacle_distance_points([100] * 72, increment_f=width, **kw)
+    with pytest.raises(SensingError, match=r"OBSTACLE_DISTANCE\.distances.*73"):
+        obstacle_distance_points([100] * 73, increment_f=5.0, **kw)
+    full = obstacle_distance_points([100] * 72, increment_f=360.0, **kw)
+    assert sum(len(p) for p in full.values()) == 72 * 37  # bounded: 37 rays a sector
+    dirs, _ = sector_directions(0.0, 1e30, 1)
+    assert len(dirs) == 37
+
+
+def test_obstacle_memory_holds_at_most_max_points() -> None:
+    from aerohaptix.bridge.sensing import ObstacleMemory, SensingError
+
+    mem = ObstacleMemory(max_points=100)
+    mem.update("a", {i: np.zeros((10, 3)) for i in range(10)}, 0.0)
+    assert len(mem.points()) == 100
+    mem.update("a", {0: np.zeros((10, 3))}, 0.1)  # a replacement does not grow it
+    with pytest.raises(SensingError, match="points"):
+        mem.update("b", {0: np.zeros((1, 3))}, 0.1)
+    assert len(mem.points()) == 100
+    mem.update("a", {0: None}, 0.2)  # cleared: room again
+    mem.update("b", {0: np.zeros((10, 3))}, 0.2)
+    mem.expire(0.65)
+    assert len(mem.points()) == 10
+
+
+@pytest.mark.parametrize("width", [1e5, 360.0])
+def test_huge_sectors_then_heartbeat_loss_stop_the_vest_within_its_timeout(width) -> None:
+    """The probe: OBSTACLE_DISTANCE with huge sector widths, then the heartbeat stops."""
+    pytest.importorskip("pymavlink")
+    import threading
+    import time
+
+    from _standin_autopilot import StandInAutopilot, free_udp_port, wall_ahead
+    from aerohaptix.bridge import MavlinkWorld, SetpointOperator
+    from aerohaptix.loop import run_flight
+    from aerohaptix.vest import Vest, builtin_layout
+    from aerohaptix.vest.transports import VirtualTransport
+
+    port = free_udp_port()
+    world = MavlinkWorld(f"udpin:127.0.0.1:{port}", d_min=0.5, heartbeat_timeout=0.4)
+    ap = StandInAutopilot(port, rate=200.0).start()
+    ap.state.update(vx=1.0)
+    ap.obstacle = wall_ahead(100)
+    frames: list[tuple[float, int]] = []
+    lost: list[float] = []
+    done: list[object] = []
+
+    def observe(snap) -> None:
+        now = time.monotonic()
+        frames.append((now, int(np.asarray(snap.levels).max())))
+        if snap.levels.any() and not lost and len(frames) > 10:
+            huge = wall_ahead(100)
+            huge["increment_f"] = width  # the huge-sector stream, 200 a second ...
+            ap.obstacle = huge
+            ap.heartbeat = False  # ... and no more heartbeats
+            lost.append(now)
+
+    def fly() -> None:
+        with Vest(builtin_layout(), VirtualTransport()) as vest:
+            run_flight(world, SetpointOperator(world), "VSC", preset="default", vest=vest, realtime=True,
+                       max_time=2.5, observers=[observe])
+            done.append(vest.levels.copy())
+
+    t = threading.Thread(target=fly, daemon=True)
+    try:
+        t.start()
+        t.join(timeout=60)
+        assert not t.is_alive(), "the flight never ended"
+    finally:
+        ap.stop()
+        world.close()
+    assert lost, "the wall was never felt"
+    late = [lv for when, lv in frames if when > lost[0] + 0.4 + 0.25]
+    assert late and max(late) == 0  # stopped within the heartbeat timeout (+ a frame and the stream's lag)
+    assert not done[0].any()
+    assert world.health.startswith("heartbeat lost")
+    if width > 360:
+        assert world.refused.get("OBSTACLE_DISTANCE", 0) > 0

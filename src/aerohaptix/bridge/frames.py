@@ -150,7 +150,7 @@ def sector_directions(
     anywhere inside it is represented.  Returns ``(directions (K, 3) in the sector's
     own frame (x, y, 0), sector index (K,))``.
     """
-    width = abs(float(increment_deg))
+    width = min(abs(float(increment_deg)), 360.0)  # wider than the circle covers the circle (bounded rays)
     k = 1 if width <= spread_deg else 2 * int(math.ceil(width / (2 * spread_deg))) + 1  # odd: centre included
     offs = np.zeros(1) if k == 1 else np.linspace(-width / 2, width / 2, k)
     centres = float(first_deg) + float(increment_deg) * np.arange(count)

@@ -74,6 +74,7 @@ MAV_FRAME_BODY_FRD = 12
 MAV_FRAME_LOCAL_FRD = 20
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 _VEL_IGNORE = 8 | 16 | 32
+_PUMP_BUDGET_S = 0.02  # wall time one frame spends reading messages, at most (plus one batch)
 
 DEFAULT_RATES: dict[str, float] = {
     "LOCAL_POSITION_NED": 50.0,
@@ -351,8 +352,11 @@ class MavlinkWorld:
         if self._closed:
             raise MavlinkLinkError(f"the link {self.connect} is closed")
         conn = self._conn
+        start = time.perf_counter()
         try:
-            for _ in range(100_000):  # bounded: a flood cannot hold the frame forever
+            for n in range(100_000):  # bounded: a flood cannot hold the frame forever
+                if n % 32 == 31 and time.perf_counter() - start > _PUMP_BUDGET_S:
+                    break  # the rest waits for the next frame: the health check below runs every frame
                 seen = conn.mav.total_bytes_received
                 msg = conn.recv_match(blocking=False)
                 if msg is None:

@@ -21,7 +21,10 @@ measures from the vehicle's nose; ``MAV_FRAME_GLOBAL`` (0, the default when the
 extension field is absent) and ``MAV_FRAME_LOCAL_NED`` (1) from north.  The scan
 is horizontal: body-frame sectors turn with the vehicle's yaw only (as PX4's
 collision prevention reads them); other frames are refused.  Sectors wider than
-10 deg are covered by several rays (centre and edges).
+10 deg are covered by several rays (centre and edges).  Bounded: a message with
+more than 72 sectors, or sectors wider than 360 deg, is refused (so one message
+gives at most 72 x 37 rays), and an :class:`ObstacleMemory` refuses readings beyond
+``max_points`` (100,000) points held.
 
 DISTANCE_SENSOR (id 132), one ray fixed to the airframe, turned with the full
 attitude:
@@ -69,6 +72,9 @@ MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
 _TOUCH_M = 0.01
 _SPREAD_DEG = 10.0
+_MAX_SECTOR_DEG = 360.0
+_MAX_SECTORS = 72  # OBSTACLE_DISTANCE.distances is uint16_t[72]
+_MAX_POINTS = 100_000  # an ObstacleMemory's bound: 72 sectors x 37 rays from 37 full-width sensors
 
 
 class SensingError(ValueError):
@@ -108,6 +114,12 @@ def obstacle_distance_points(
     inc = float(increment_f) if increment_f else float(increment)
     if not math.isfinite(inc) or inc == 0.0:
         raise SensingError("sector width is zero or not finite", field="OBSTACLE_DISTANCE.increment", value=(increment, increment_f))
+    if abs(inc) > _MAX_SECTOR_DEG:
+        # wider than the whole circle: no sensor measures that; refused, so rays stay bounded
+        raise SensingError(f"sector width beyond {_MAX_SECTOR_DEG:g} deg", field="OBSTACLE_DISTANCE.increment",
+                           value=(increment, increment_f))
+    if len(distances) > _MAX_SECTORS:
+        raise SensingError(f"more than {_MAX_SECTORS} sectors", field="OBSTACLE_DISTANCE.distances", value=len(distances))
     if not math.isfinite(float(angle_offset)):
         raise SensingError("not finite", field="OBSTACLE_DISTANCE.angle_offset", value=angle_offset)
     if frame == MAV_FRAME_BODY_FRD:
@@ -159,6 +171,7 @@ def distance_sensor_points(
         rng -= sigma_k * math.sqrt(covariance) / 100.0
     rng = max(rng, _TOUCH_M)
     fov = math.degrees(float(horizontal_fov)) if math.isfinite(float(horizontal_fov)) else 0.0
+    fov = min(fov, _MAX_SECTOR_DEG)  # a beam wider than the circle covers the circle
     if fov > 0.0:
         dirs, _ = sector_directions(0.0, fov, 1, spread_deg=_SPREAD_DEG)
     else:
@@ -170,29 +183,44 @@ def distance_sensor_points(
 class ObstacleMemory:
     """Latest points per (source, sector) slot, each forgotten ``expiry`` seconds after its reading."""
 
-    def __init__(self, expiry: float = 0.5) -> None:
+    def __init__(self, expiry: float = 0.5, max_points: int = _MAX_POINTS) -> None:
         if not (math.isfinite(expiry) and expiry > 0):
             raise SensingError("must be finite and > 0", field="expiry", value=expiry)
+        if not max_points > 0:
+            raise SensingError("must be > 0", field="max_points", value=max_points)
         self.expiry = float(expiry)
+        self.max_points = int(max_points)
         self._slots: dict[tuple[object, int], tuple[np.ndarray, float]] = {}
+        self._n = 0  # points held
         self.version = 0
 
     def update(self, source: object, sectors: Sectors, t: float) -> None:
-        """Apply one message's readings (replace, clear; absent sectors untouched)."""
+        """Apply one message's readings (replace, clear; absent sectors untouched).
+
+        Raises :class:`SensingError` (nothing applied) when the memory would hold more
+        than ``max_points``: many sources cannot grow the obstacle cloud without bound.
+        """
+        grow = sum(len(p) if p is not None else 0 for p in sectors.values()) - sum(
+            len(self._slots[(source, i)][0]) for i in sectors if (source, i) in self._slots)
+        if grow > 0 and self._n + grow > self.max_points:
+            raise SensingError(f"more than {self.max_points} obstacle points held", field="points",
+                               value=self._n + grow)
         for i, pts in sectors.items():
             key = (source, i)
-            if pts is None:
-                if self._slots.pop(key, None) is not None:
-                    self.version += 1
-            else:
+            old = self._slots.pop(key, None)
+            if old is not None:
+                self._n -= len(old[0])
+                self.version += 1
+            if pts is not None:
                 self._slots[key] = (pts, t)
+                self._n += len(pts)
                 self.version += 1
 
     def expire(self, now: float) -> None:
         """Forget slots older than ``expiry``."""
         old = [k for k, (_, t) in self._slots.items() if now - t > self.expiry]
         for k in old:
-            del self._slots[k]
+            self._n -= len(self._slots.pop(k)[0])
         if old:
             self.version += 1
 
@@ -200,6 +228,7 @@ class ObstacleMemory:
         """Forget everything (e.g. when the link is lost)."""
         if self._slots:
             self._slots.clear()
+            self._n = 0
             self.version += 1
 
     def points(self) -> np.ndarray:
