@@ -88,7 +88,7 @@ def _project(
     vidx = np.flatnonzero(viol)
     infeas = np.zeros(m, dtype=bool)
     if lohi is None:
-        if m <= _ALL_ROWS:  # few rows: every row at once is fewer numpy calls than compressing
+        if 0 < m <= _ALL_ROWS:  # few rows: every row at once is fewer numpy calls than compressing
             nn = (a * a) @ _ONES3
             if nn.min() > _TINY:
                 lam = np.maximum(c, 0.0) / nn
