@@ -208,3 +208,106 @@ def test_huge_sectors_then_heartbeat_loss_stop_the_vest_within_its_timeout(width
     assert world.health.startswith("heartbeat lost")
     if width > 360:
         assert world.refused.get("OBSTACLE_DISTANCE", 0) > 0
+
+
+# ------------------------------------------------------------------ files: full disk, read-only folder
+
+
+def _mount_tmpfs(folder, options: str) -> None:
+    import os
+    import subprocess
+
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    folder.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+
+
+@pytest.fixture()
+def full_disk(tmp_path):
+    """A 64 KiB file system: every write beyond that fails with ENOSPC."""
+    import subprocess
+
+    d = tmp_path / "full"
+    _mount_tmpfs(d, "size=64k")
+    yield d
+    subprocess.run(["umount", str(d)], check=False)
+
+
+@pytest.fixture()
+def read_only(tmp_path):
+    import subprocess
+
+    d = tmp_path / "ro"
+    _mount_tmpfs(d, "ro,size=64k")
+    yield d
+    subprocess.run(["umount", str(d)], check=False)
+
+
+def _cli(args: list[str], capsys) -> tuple[int, str]:
+    from aerohaptix.cli import main
+
+    code = main(args)
+    err = capsys.readouterr().err.strip()
+    return code, err
+
+
+def test_replacing_leaves_the_old_file_and_no_temporary_on_failure(tmp_path) -> None:
+    from aerohaptix._durable import replace_text, replacing
+
+    p = tmp_path / "table.csv"
+    replace_text(p, "old\n")
+    with pytest.raises(RuntimeError), replacing(p) as tmp:
+        tmp.write_text("half a ta")
+        raise RuntimeError("the writer failed")
+    assert p.read_text() == "old\n"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["table.csv"]
+    with replacing(p) as tmp:
+        assert tmp.parent == p.parent and tmp.suffix == ".csv"  # beside it, same suffix (formats go by it)
+        tmp.write_text("new\n")
+    assert p.read_text() == "new\n"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["table.csv"]
+
+
+@pytest.mark.parametrize("cmd", [
+    ["layout", "synth", "--out", "{d}/x.csv"],
+    ["sim", "run", "--log", "{d}/f.csv", "--csv"],
+    ["sim", "run", "--log", "{d}/f.parquet"],
+])
+def test_a_full_disk_leaves_no_file_and_names_it(cmd, full_disk, capsys) -> None:
+    args = [a.format(d=full_disk) for a in cmd]
+    target = next(a for a in args if a.startswith(str(full_disk)))
+    code, err = _cli(args, capsys)
+    assert code == 1
+    assert err.startswith(f"error: {target}: ") and "No space left" in err, err
+    assert list(full_disk.iterdir()) == []  # nothing torn under the final name, no temporary, no orphan
+
+
+@pytest.mark.parametrize("cmd", [
+    ["study", "simulate", "--out", "{d}/t.csv", "--quick"],
+    ["teleop", "fly", "--world", "sim", "--input", "scripted", "--no-view", "--log", "{d}/f.parquet"],
+    ["layout", "synth", "--out", "{d}/sub/x.csv"],
+    ["sim", "run", "--log", "{d}/f.csv", "--csv"],
+    ["study", "design", "--out", "{d}/plan.json"],
+])
+def test_a_read_only_folder_is_found_before_any_work(cmd, read_only, capsys) -> None:
+    args = [a.format(d=read_only) for a in cmd]
+    target = next(a for a in args if a.startswith(str(read_only)))
+    code, err = _cli(args, capsys)
+    out = capsys.readouterr().out
+    assert code == 1
+    assert err == f"error: {target}: cannot write the output there (Read-only file system)", err
+    assert "flying" not in out.lower() and not out.strip()  # nothing was done first
+
+
+def test_bridge_and_study_run_check_their_output_folder_first(read_only, tmp_path, capsys) -> None:
+    code, err = _cli(["bridge", "mavlink", "--connect", "udpin:127.0.0.1:1", "--log", f"{read_only}/f.parquet"],
+                     capsys)
+    assert code == 1 and f"{read_only}/f.parquet" in err and "Read-only" in err, err
+    from aerohaptix.study.design import make_plan, save_plan
+
+    plan = save_plan(make_plan(2), tmp_path / "plan.json")
+    code, err = _cli(["study", "run", str(plan), "--participant", "P01", "--out", str(read_only)], capsys)
+    assert code == 1 and str(read_only) in err and "Read-only" in err, err

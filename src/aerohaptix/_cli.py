@@ -189,14 +189,18 @@ class OutputExistsError(ValueError):
 def refuse_overwrite(paths: Path | Iterable[Path], force: bool) -> None:
     """Raise :class:`OutputExistsError` for the first of ``paths`` that exists, unless ``force``.
 
-    Call it before any work, so nothing is computed for an output that cannot be written.
+    Also an ``OSError`` naming the first that cannot be written (a read-only folder,
+    a parent that is a file).  Call it before any work, so nothing is computed for
+    an output that cannot be written.
     """
-    if force:
-        return
-    for p in [paths] if isinstance(paths, Path) else paths:
-        p = Path(p)
-        if p.exists() and not (p.is_dir() and not any(p.iterdir())):
-            raise OutputExistsError(p)
+    from aerohaptix._durable import check_writable
+
+    paths = [Path(paths)] if isinstance(paths, str | Path) else [Path(p) for p in paths]
+    if not force:
+        for p in paths:
+            if p.exists() and not (p.is_dir() and not any(p.iterdir())):
+                raise OutputExistsError(p)
+    check_writable(*paths)
 
 
 class OptionError(ValueError):

@@ -1,4 +1,11 @@
-"""Crash-safe files shared by the study runners: fsynced appends and the repair of a torn last line.
+"""Crash-safe files: whole files written beside and renamed, fsynced appends, the repair of a torn last line.
+
+Every writer of a whole file (logs, tables, models, reports, figures) goes through
+:func:`replacing` (or :func:`replace_text`): it writes a temporary file in the same
+folder and renames it over the final name only when the write succeeded, so a full
+disk or a crash never leaves half a file under the final name, and a failure
+removes the temporary file; the error names the final file.  :func:`check_writable`
+finds an output that cannot be written before a command does its work.
 
 A runner appends one line per finished item and fsyncs it before the next item
 starts, so ``kill -9`` loses at most the item in progress.  A crash in the
@@ -9,12 +16,100 @@ so the file reads cleanly and the item is played again.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import secrets
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["append_line", "cut_torn_tail", "lock_file", "repair_torn_tail", "torn_path"]
+__all__ = ["append_line", "check_writable", "cut_torn_tail", "lock_file", "repair_torn_tail", "replacing",
+           "replace_text", "torn_path"]
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):  # some file systems cannot open a folder for fsync
+        dfd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def _temp_beside(p: Path) -> Path:
+    """A new empty file in ``p``'s folder (mode from the umask), with ``p``'s suffix (formats go by it)."""
+    for _ in range(100):
+        tmp = p.with_name(f".{p.stem}.tmp-{secrets.token_hex(4)}{p.suffix}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{p}: no free temporary name beside it")  # pragma: no cover
+
+
+def check_writable(*paths: str | os.PathLike[str], what: str = "output") -> None:
+    """Raise ``OSError`` naming the first of ``paths`` that cannot be written (call it before any work).
+
+    A path is a file to write or a folder to write into (an existing folder is
+    probed inside).  A file is created in (and removed from) the nearest folder that
+    exists, so a read-only folder or file system, or a "folder" that is a file, is
+    found now and not after a flight; nothing else is left behind.
+    """
+    for path in paths:
+        p = Path(path)
+        folder = p if p.is_dir() else p.parent
+        while not folder.exists() and folder != folder.parent:
+            folder = folder.parent
+        try:
+            if not folder.is_dir():
+                raise NotADirectoryError(f"{folder} is not a folder")
+            _temp_beside(folder / p.name).unlink()
+        except OSError as exc:
+            raise OSError(f"{p}: cannot write the {what} there ({_why(exc)})") from None
+
+
+@contextlib.contextmanager
+def replacing(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` to write; on success it is fsynced and renamed to ``path``.
+
+    On any failure the temporary file is removed and ``path`` is left as it was;
+    an ``OSError`` (a full disk, a read-only folder) is raised again naming ``path``.
+    """
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _temp_beside(p)
+    except OSError as exc:
+        raise OSError(f"{p}: cannot write ({_why(exc)})") from None
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, p)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError) and not str(exc).startswith(str(p)):
+            raise OSError(f"{p}: cannot write ({_why(exc)})") from exc
+        raise
+    _fsync_dir(p.parent)
+
+
+def replace_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    """``Path.write_text`` through :func:`replacing`: never half a file under ``path``."""
+    p = Path(path)
+    with replacing(p) as tmp:
+        tmp.write_text(text, encoding=encoding)
+    return p
 
 
 def torn_path(path: str | os.PathLike[str]) -> Path:

@@ -70,6 +70,10 @@ def mavlink(
     from aerohaptix.vest import Vest, load_layout, make_transport
 
     check_connection(connect)
+    if log is not None:
+        from aerohaptix._durable import check_writable
+
+        check_writable(log, what="log")  # found now, not after the flight
     lay = load_layout(layout)
     with ExitStack() as stack:
         outlets: Any = None

@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from aerohaptix._durable import replace_text
 from aerohaptix.layoutopt.pointing import PointedDirection
 
 __all__ = [
@@ -247,13 +248,7 @@ class TrialPlan:
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write atomically (temporary file, fsync, rename)."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(self.to_dict(), fh, indent=1)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        replace_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TrialPlan:

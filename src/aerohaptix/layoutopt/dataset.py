@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from aerohaptix import _durable
-from aerohaptix._durable import torn_path
+from aerohaptix._durable import replacing, torn_path
 
 __all__ = [
     "COLUMNS",
@@ -198,11 +198,11 @@ def write_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> None:
     p = Path(path)
     kind = _kind(p)
     clean = validate(df, source=str(p))
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if kind == "csv":
-        clean.to_csv(p, index=False, float_format="%.17g")
-    else:
-        clean.to_parquet(p, index=False)
+    with replacing(p) as tmp:
+        if kind == "csv":
+            clean.to_csv(tmp, index=False, float_format="%.17g")
+        else:
+            clean.to_parquet(tmp, index=False)
 
 
 def append_row(path: str | os.PathLike[str], row: Mapping[str, Any]) -> None:

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replace_text, replacing
 from aerohaptix._optional import require
 from aerohaptix.layoutopt.dataset import COLUMNS, validate
 
@@ -231,10 +232,11 @@ class MappingModel:
         p = Path(path)
         if p.suffix != ".pt":
             raise MappingError(f"{p}: model path must end in .pt")
-        p.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(self.net.state_dict(), p)
         side = p.with_suffix(".json")
-        side.write_text(json.dumps(self.sidecar(), indent=2) + "\n", encoding="utf-8")
+        with replacing(p) as tmp:
+            torch.save(self.net.state_dict(), tmp)
+            # the sidecar before the model's rename: a model under its final name has its own sidecar
+            replace_text(side, json.dumps(self.sidecar(), indent=2) + "\n")
         return p, side
 
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replacing
 from aerohaptix.layoutopt.body import Body, ParametricBody
 from aerohaptix.layoutopt.synthetic import angles_of
 
@@ -37,8 +38,8 @@ def _plt() -> Any:
 def _save(fig: Any, path: str | os.PathLike[str] | None) -> Any:
     if path is not None:
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=130, bbox_inches="tight")
+        with replacing(p) as tmp:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight")
         _plt().close(fig)
     return fig
 

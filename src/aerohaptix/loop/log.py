@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix._durable import replace_text, replacing
+
 __all__ = ["LOG_SCHEMA_VERSION", "STAGES", "FlightLog", "read_log", "write_log"]
 
 LOG_SCHEMA_VERSION = 1
@@ -325,19 +327,19 @@ def write_log(frame: Any, path: str | Path, meta: dict[str, Any] | None = None) 
     path = Path(path)
     meta = {"schema": LOG_SCHEMA_VERSION, **(meta or {})}
     text = json.dumps(_jsonable(meta), separators=(",", ":"))
-    tmp = path.with_name(path.name + ".partial")
     if path.suffix.lower() == ".csv":
-        frame.to_csv(tmp, index=False)
-        tmp.replace(path)
-        path.with_name(path.name + ".meta.json").write_text(text + "\n")
+        with replacing(path) as tmp:
+            frame.to_csv(tmp, index=False)
+            # the metadata before the log's rename: a log under its final name has its own beside it
+            replace_text(path.with_name(path.name + ".meta.json"), text + "\n")
         return path
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), _META_KEY: text.encode()})
-    pq.write_table(table, tmp)
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        pq.write_table(table, tmp)
     return path
 
 

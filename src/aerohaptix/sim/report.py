@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replace_text, replacing
+
 if TYPE_CHECKING:
     from aerohaptix.sim.trial import TrialResult
 
@@ -68,11 +70,11 @@ class _Svg:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         body = "\n".join(self.parts)
-        path.write_text(
+        replace_text(path,
             f'<svg xmlns="http://www.w3.org/2000/svg" width="{self.width:.0f}" height="{self.height:.0f}" '
             f'viewBox="0 0 {self.width:.0f} {self.height:.0f}" font-family="sans-serif">\n'
             f'<rect x="0" y="0" width="{self.width:.0f}" height="{self.height:.0f}" fill="white"/>\n'
-            f"{body}\n</svg>\n", encoding="utf-8")
+            f"{body}\n</svg>\n")
         return path
 
 
@@ -378,7 +380,8 @@ def write_report(
     written: dict[str, Path] = {}
     table = metrics_table(results)
     written["csv"] = out / "metrics.csv"
-    table.to_csv(written["csv"], index=False)
+    with replacing(written["csv"]) as tmp:
+        table.to_csv(tmp, index=False)
     written["json"] = out / "metrics.json"
     payload = {
         "title": title,
@@ -389,7 +392,7 @@ def write_report(
             for r in results
         ],
     }
-    written["json"].write_text(json.dumps(payload, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    replace_text(written["json"], json.dumps(payload, indent=2, default=_json_default) + "\n")
     written["summary"] = plot_summary(table, out / "summary.svg")
     sections = []
     for r in results:
@@ -456,7 +459,7 @@ section {{ margin-top: 2em; }}
 </body></html>
 """
     written["html"] = out / "index.html"
-    written["html"].write_text(page, encoding="utf-8")
+    replace_text(written["html"], page)
     return written
 
 

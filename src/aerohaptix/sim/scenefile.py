@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix._durable import replace_text
 from aerohaptix._limits import InputTooLarge, parse_json, read_text
 from aerohaptix.sim.scene import (
     DIRECTIONS,
@@ -310,7 +311,7 @@ def write_authors_scene(scene: Scene, path: str | Path, origin: tuple[float, flo
         lines.append({"Type": inv[o.kind], "Name": o.name, "LocationX": _r(loc[0]), "LocationY": _r(loc[1]),
                       "LocationZ": _r(loc[2]), "RotationRoll": roll, "RotationPitch": pitch, "RotationYaw": 0.0,
                       "ScaleX": _r(scale[0]), "ScaleY": _r(scale[1]), "ScaleZ": _r(scale[2])})
-    Path(path).write_text("".join(json.dumps(rec) + "\n" for rec in lines), encoding="utf-8")
+    replace_text(path, "".join(json.dumps(rec) + "\n" for rec in lines))
 
 
 # ----------------------------------------------------------------------------- native format
@@ -405,7 +406,7 @@ def scene_from_dict(d: Any, source: str = "<dict>") -> Scene:
 
 
 def write_native_scene(scene: Scene, path: str | Path) -> None:
-    Path(path).write_text(json.dumps(scene_to_dict(scene), indent=2) + "\n", encoding="utf-8")
+    replace_text(path, json.dumps(scene_to_dict(scene), indent=2) + "\n")
 
 
 def read_native_scene(path: str | Path) -> Scene:

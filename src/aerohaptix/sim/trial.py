@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replacing
 from aerohaptix.loop.conditions import CONDITIONS as _CONDITIONS
 from aerohaptix.loop.conditions import get_condition
 from aerohaptix.loop.interfaces import LoopError
@@ -86,7 +87,8 @@ class TrialResult:
 
         path = Path(path)
         if csv and path.suffix.lower() != ".csv":
-            self.log.to_csv(path, index=False)
+            with replacing(path) as tmp:
+                self.log.to_csv(tmp, index=False)
             return path
         return write_log(self.log, path, self.meta)
 

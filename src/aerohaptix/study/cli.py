@@ -453,6 +453,9 @@ def run(
     except ValueError as exc:
         raise _bad(str(exc)) from None
     out = out if out is not None else plan_file.parent
+    from aerohaptix._durable import check_writable
+
+    check_writable(out, what="study folder")  # a read-only folder is found before the first flight
     conditions = set(plan.conditions)
     needs_vest = bool(conditions & {"VSC", "VSA"})
     needs_force = bool(conditions & {"FSC", "FSA"}) and input_ != "simulated"

@@ -27,6 +27,7 @@ from typing import Any
 
 import pandas as pd
 
+from aerohaptix._durable import replacing
 from aerohaptix.study.session import SessionError, read_journal, session_state
 
 __all__ = ["collect_study", "write_collected"]
@@ -125,6 +126,7 @@ def write_collected(tables: dict[str, pd.DataFrame], out: str | Path) -> dict[st
     paths = {}
     for name in ("trials", "answers", "sa"):
         p = out / f"{name}.csv"
-        tables[name].to_csv(p, index=False)
+        with replacing(p) as tmp:
+            tables[name].to_csv(tmp, index=False)
         paths[name] = p
     return paths

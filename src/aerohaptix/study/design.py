@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aerohaptix._durable import replace_text
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -584,7 +586,7 @@ def balance_text(plan: StudyPlan) -> str:
 def save_plan(plan: StudyPlan, path: str | Path) -> Path:
     """Write ``plan`` as JSON."""
     path = Path(path)
-    path.write_text(json.dumps(plan.to_dict(), indent=1) + "\n")
+    replace_text(path, json.dumps(plan.to_dict(), indent=1) + "\n")
     return path
 
 

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replace_text, replacing
 from aerohaptix.study.stats import OBJECTIVE_METRICS, MetricAnalysis
 
 if TYPE_CHECKING:
@@ -181,7 +182,7 @@ def objective_figure(
     n = len(set(trials[subject]) - set().union(*(set(a.anova.dropped) for a in analyses.values() if a is not None)))
     fig.suptitle(title or f"Objective measures (mean \u00b1 SEM, n = {n}); * p<.05, ** p<.01, *** p<.001 (Bonferroni)")
     if path is not None:
-        fig.savefig(Path(path), dpi=110)
+        _save_figure(fig, path)
     return fig
 
 
@@ -263,6 +264,11 @@ def _anova_blocks(title: str, an: Any, *, caption: str | None = None, none: str 
     elif none:
         b.append(("p", none))
     return b
+
+
+def _save_figure(fig: Any, path: str | Path) -> None:
+    with replacing(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def summary_markdown(analyses: dict[str, MetricAnalysis], *, notes: Sequence[str] = (),
@@ -387,7 +393,7 @@ def subjective_figure(responses: pd.DataFrame, path: str | Path | None = None, *
     n = responses["participant"].nunique()
     fig.suptitle(f"Subjective measures (mean \u00b1 SEM, n = {n}); Wilcoxon * p<.05, ** p<.01, *** p<.001")
     if path is not None:
-        fig.savefig(Path(path), dpi=110)
+        _save_figure(fig, path)
     return fig
 
 
@@ -424,12 +430,13 @@ def write_report(
         figures.append(sub.name)
         written["subjective"] = sub
     md = out / "summary.md"
-    md.write_text(summary_markdown(analyses, notes=notes, questionnaires=q, sa=sa, figures=figures) + "\n")
+    replace_text(md, summary_markdown(analyses, notes=notes, questionnaires=q, sa=sa, figures=figures) + "\n")
     page = out / "summary.html"
-    page.write_text(summary_html(analyses, notes=notes, questionnaires=q, sa=sa, figures=figures))
+    replace_text(page, summary_html(analyses, notes=notes, questionnaires=q, sa=sa, figures=figures))
     ph = out / "posthoc.csv"
     frames = [a.posthoc for a in analyses.values() if len(a.posthoc)]
-    (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()).to_csv(ph, index=False)
+    with replacing(ph) as tmp:
+        (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()).to_csv(tmp, index=False)
     written.update({"markdown": md, "html": page, "posthoc": ph})
     return written
 

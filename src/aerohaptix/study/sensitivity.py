@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replace_text, replacing
+
 __all__ = [
     "ASSUMED",
     "TESTS",
@@ -511,7 +513,8 @@ def tornado_figure(oat: OATResult, path: str | Path, *, alpha: float = 0.05) -> 
     fig.suptitle(f"One at a time over each assumed parameter's range (baseline: black line; dashed: "
                  f"Bonferroni p = {alpha:g}); simulated operators, not people", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with replacing(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
     return path
 
@@ -536,11 +539,12 @@ def write_seed_report(result: SeedResult, out: str | Path) -> dict[str, Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     csv = out / "robustness.csv"
-    result.tests.to_csv(csv, index=False)
+    with replacing(csv) as tmp:
+        result.tests.to_csv(tmp, index=False)
     md = out / "robustness.md"
-    md.write_text("# Simulated study: how often each hypothesis holds over seeds\n\n" + result.text() + "\n\n"
-                  + _md(result.counts().reset_index().rename(columns={"index": "hypothesis"})) + "\n\n"
-                  + _CAVEAT + "\n")
+    replace_text(md, "# Simulated study: how often each hypothesis holds over seeds\n\n" + result.text() + "\n\n"
+                 + _md(result.counts().reset_index().rename(columns={"index": "hypothesis"})) + "\n\n"
+                 + _CAVEAT + "\n")
     return {"markdown": md, "csv": csv}
 
 
@@ -552,7 +556,8 @@ def write_sensitivity_report(
     out.mkdir(parents=True, exist_ok=True)
     fig = tornado_figure(oat, out / "tornado.png")
     csv = out / "sensitivity.csv"
-    oat.table.to_csv(csv, index=False)
+    with replacing(csv) as tmp:
+        oat.table.to_csv(tmp, index=False)
     parts = ["# Simulated study: what the hypotheses hinge on\n", oat.text(), "",
              "## One at a time (each parameter at the ends of its plausible range)\n",
              _md(oat.summary()), "",
@@ -566,10 +571,11 @@ def write_sensitivity_report(
     if sobol_result is not None:
         parts += [f"## Global (Sobol indices of t; {sobol_result.runs} studies, N = {sobol_result.n_base})\n",
                   _md(sobol_result.indices), ""]
-        sobol_result.indices.to_csv(out / "sobol.csv", index=False)
+        with replacing(out / "sobol.csv") as tmp:
+            sobol_result.indices.to_csv(tmp, index=False)
     if seeds is not None:
         parts += ["## Over seeds\n", seeds.text(), ""]
     parts.append(_CAVEAT)
     md = out / "sensitivity.md"
-    md.write_text("\n".join(parts) + "\n")
+    replace_text(md, "\n".join(parts) + "\n")
     return {"markdown": md, "csv": csv, "figure": fig}

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix._durable import replacing
 from aerohaptix.study.design import CONDITIONS, DIRECTIONS, StudyPlan, _derive, make_plan
 
 __all__ = ["TRIAL_COLUMNS", "TrialsError", "flight_jobs", "load_trials", "save_trials", "simulate_study",
@@ -227,10 +228,11 @@ def simulate_study(
 def save_trials(trials: pd.DataFrame, path: str | Path) -> Path:
     """Write a trials table: Parquet for ``.parquet``, else CSV."""
     path = Path(path)
-    if path.suffix.lower() == ".parquet":
-        trials.to_parquet(path, index=False)
-    else:
-        trials.to_csv(path, index=False)
+    with replacing(path) as tmp:
+        if path.suffix.lower() == ".parquet":
+            trials.to_parquet(tmp, index=False)
+        else:
+            trials.to_csv(tmp, index=False)
     return path
 
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix._durable import replace_text
 from aerohaptix.protocol import (
     FIRMWARE_PROFILES,
     MAX_ADDRESS,
@@ -647,7 +648,7 @@ def save_layout(layout: Layout, path: str | os.PathLike[str]) -> None:
     """Write ``layout`` to ``path`` in the layout JSON format."""
     if not isinstance(layout, Layout):
         raise LayoutError("must be a Layout", source=str(path), field="layout", value=layout)
-    Path(path).write_text(layout_to_json(layout), encoding="utf-8")
+    replace_text(path, layout_to_json(layout))
 
 
 def _loads(text: str, source: str) -> Layout:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from aerohaptix._durable import replace_text
 from aerohaptix.view._server import DEFAULT_PORT, ViewError, server_url, start_server, stop_server
 from aerohaptix.view.live import FlightView, ViewFrame
 
@@ -294,5 +295,5 @@ def save_replay_html(flight: Flight, path: str | Path, *, fps: float = 10.0) -> 
         page = recorder.as_html()
     finally:
         stop_server(server)
-    path.write_text(page, encoding="utf-8")
+    replace_text(path, page)
     return path
