@@ -311,3 +311,60 @@ def test_bridge_and_study_run_check_their_output_folder_first(read_only, tmp_pat
     plan = save_plan(make_plan(2), tmp_path / "plan.json")
     code, err = _cli(["study", "run", str(plan), "--participant", "P01", "--out", str(read_only)], capsys)
     assert code == 1 and str(read_only) in err and "Read-only" in err, err
+
+
+# ------------------------------------------------------------------ study run: SIGTERM in a VSC flight
+
+
+def test_sigterm_in_a_study_run_vsc_flight_exits_143_with_the_vest_stopped(tmp_path) -> None:
+    import math
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from aerohaptix.study.design import make_plan, save_plan
+    from aerohaptix.vest.layout import Layout, save_layout
+    from aerohaptix.vest.transports.pty_bridge import PtyVirtualVest
+    from aerohaptix.vest.transports.virtual import VirtualVest
+    from study_driver import HttpClient, drive
+
+    save_plan(make_plan(1, seed=2, conditions=("VSC",)), tmp_path / "plan.json")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+    # one chain of 8 units on a bare serial chain (what `study run --transport serial` opens)
+    save_layout(Layout.from_dict({
+        "format": "aerohaptix-layout", "version": 1, "name": "belt-8", "firmware": "v1",
+        "id_mapping": {"per_chain": 30},
+        "actuators": [{"id": i, "chain": 0, "address": i,
+                       "direction": [math.cos(i * math.pi / 4), math.sin(i * math.pi / 4), 0.0]}
+                      for i in range(1, 9)]}), tmp_path / "belt.json")
+    with PtyVirtualVest(VirtualVest({0: 9}), mode="chain", chain=0) as bridge:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", "from aerohaptix.cli import main; main()", "study", "run",
+             str(tmp_path / "plan.json"), "--participant", "P01", "--input", "simulated", "--quick",
+             "--practice-s", "30", "--http-port", "0", "--transport", "serial", "--port", bridge.port,
+             "--layout", str(tmp_path / "belt.json")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            page, seen = None, []
+            deadline = time.monotonic() + 60
+            while page is None and time.monotonic() < deadline and proc.poll() is None:
+                seen.append(proc.stderr.readline())
+                m = re.search(r"session page: (http://\S+/)", seen[-1])
+                page = HttpClient(m.group(1)) if m else None
+            assert page is not None, "".join(seen)
+            drive(page, until=lambda st: st["page"]["kind"] == "flight")
+            assert bridge.wait_until(lambda v: bool(v.running()), 30.0), "the flight never drove the vest"
+            proc.send_signal(signal.SIGTERM)
+            out, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)
+        assert bridge.wait_until(lambda v: not v.running(), 5.0), bridge.vest.running()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "Traceback" not in err
+    assert "interrupted: the vest is stopped" in err

@@ -462,7 +462,9 @@ def run(
     hub = SessionHub()
 
     def _term(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+        from aerohaptix.vest.stop import SignalExit
+
+        raise SignalExit(signum)  # the shell's 128 + n, after the finally blocks stopped the vest
 
     old_term = signal.signal(signal.SIGTERM, _term)
     try:
@@ -546,9 +548,14 @@ def run(
             except SessionAborted as exc:
                 typer.echo(f"aborted: {exc}", err=True)
                 raise typer.Exit(1) from None
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, SystemExit) as exc:
+                from aerohaptix.vest.stop import SignalExit
+
+                if isinstance(exc, SystemExit) and not isinstance(exc, SignalExit):
+                    raise
                 typer.echo(f"interrupted: the vest is stopped; run again with --resume to continue {label}", err=True)
-                raise typer.Exit(1) from None
+                code = exc.code if isinstance(exc, SignalExit) else 128 + signal.SIGINT
+                raise typer.Exit(code) from None
             except ValueError as exc:
                 raise _bad(str(exc)) from None
     finally:
