@@ -368,3 +368,330 @@ def test_sigterm_in_a_study_run_vsc_flight_exits_143_with_the_vest_stopped(tmp_p
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "Traceback" not in err
     assert "interrupted: the vest is stopped" in err
+
+
+# ------------------------------------------------------------------ study journals with one damaged record
+
+_JOURNAL = [
+    {"type": "session", "participant": "P01", "number": 1, "plan": "abc", "plan_file": "plan.json"},
+    {"type": "instructions", "item": "instructions"},
+    {"type": "start", "item": "trial-01", "attempt": 1},
+    {"type": "probe", "item": "trial-01", "attempt": 1,
+     "truth": {"t": 3.0, "along": 10.0, "obstacles": [{"category": "visual"}, {"category": "haptic"}]},
+     "answer": {"sectors": ["front"]}, "score": {"sa_visual": 1, "sa_haptic": 0}},
+    {"type": "trial", "item": "trial-01", "attempt": 1, "condition": "VSC", "direction": "forward", "block": 1,
+     "status": "completed", "frames": 100, "log": None, "position": 1, "index": 1, "map": 1, "map_seed": 5,
+     "probe_along_m": 10, "metrics": {"distance_m": 30.0, "mean_speed_mps": 2.0}},
+    {"type": "form", "item": "form-b1", "attempt": 1, "condition": "VSC", "block": 1,
+     "rows": [{"item": "tlx_mental", "value": 50}]},
+    {"type": "done"},
+]
+
+
+def _write_journal(folder, records: list, raw_line: str | None = None, at: int | None = None):
+    lines = [json.dumps(r) for r in records]
+    if raw_line is not None:
+        lines[at] = raw_line
+    (folder / "P01").mkdir(parents=True, exist_ok=True)
+    path = folder / "P01" / "journal.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _damaged(at: int, **change):
+    rec = dict(_JOURNAL[at])
+    for k, v in change.items():
+        if v is _DROP:
+            rec.pop(k)
+        else:
+            rec[k] = v
+    return json.dumps(rec)
+
+
+_DROP = object()
+_DAMAGE = [
+    (0, dict(participant=_DROP), "participant"),
+    (0, dict(participant=["P01"]), "participant"),
+    (2, dict(attempt=["x"]), "attempt"),
+    (4, dict(item=["trial-01"]), "item"),
+    (4, dict(condition=None), "condition"),
+    (3, dict(score={"sa_visual": "many", "sa_haptic": 0}), "score"),
+    (3, dict(truth=_DROP), "truth"),
+    (5, dict(rows=[{"item": "tlx_mental", "value": [50]}]), "rows"),
+    (4, dict(metrics=[1, 2]), "metrics"),
+    (1, dict(type="nonsense"), "type"),
+]
+
+
+def test_the_undamaged_journal_collects(tmp_path) -> None:
+    from aerohaptix.study.collect import collect_study
+
+    _write_journal(tmp_path, _JOURNAL)
+    tables = collect_study(tmp_path)
+    assert len(tables["trials"]) == 1 and len(tables["sa"]) == 1
+
+
+@pytest.mark.parametrize("at,change,field", _DAMAGE, ids=[f"{a}-{f}" for a, _, f in _DAMAGE])
+def test_a_journal_with_one_damaged_record_is_one_line_naming_file_line_and_field(tmp_path, capsys, at, change,
+                                                                                  field) -> None:
+    path = _write_journal(tmp_path, _JOURNAL, _damaged(at, **change), at)
+    code, err = _cli(["study", "collect", str(tmp_path)], capsys)
+    assert code == 2, err
+    assert err.startswith(f"error: {path}: line {at + 1}: field {field!r}"), err
+    assert "\n" not in err
+
+
+def test_a_journal_attempt_of_1e400_names_the_field(tmp_path, capsys) -> None:
+    raw = json.dumps(_JOURNAL[2]).replace('"attempt": 1', '"attempt": 1e400')
+    path = _write_journal(tmp_path, _JOURNAL, raw, 2)
+    code, err = _cli(["study", "collect", str(tmp_path)], capsys)
+    assert code == 2 and err.startswith(f"error: {path}: line 3: field 'attempt'"), err
+
+
+# ------------------------------------------------------------------ plans, layouts, scenes: bad values and big integers
+
+
+@pytest.fixture(scope="module")
+def plan_text(tmp_path_factory) -> str:
+    from aerohaptix.study.design import make_plan, save_plan
+
+    p = save_plan(make_plan(2), tmp_path_factory.mktemp("plan") / "plan.json")
+    return p.read_text()
+
+
+@pytest.mark.parametrize("field,bad", [("index", "null"), ("map_seed", '"abc"'), ("map_seed", "-1"),
+                                       ("block", "true"), ("position", "2.5"), ("map", "1e400")])
+def test_a_plan_step_with_a_bad_value_names_file_field_and_value(plan_text, tmp_path, capsys, field, bad) -> None:
+    import re
+
+    d = json.loads(plan_text)
+    step = next(i for i, s in enumerate(d["participants"][0]["steps"]) if s["kind"] == "trial")
+    text = json.dumps(d, indent=1)
+    # replace the first trial's value in place, as a hand edit would
+    first = text.index('"kind": "trial"')
+    m = re.compile(rf'"{field}": [^,\n]+').search(text, first)
+    path = tmp_path / "plan.json"
+    path.write_text(text[:m.start()] + f'"{field}": {bad}' + text[m.end():])
+    code, err = _cli(["study", "run", str(path), "--participant", "P01"], capsys)
+    assert code == 2, err
+    assert f"{path}: participants[0].steps[{step}].{field}" in err, err
+
+
+_BIG = "1" + "0" * 5000
+
+
+def test_json_big_integers_name_the_file(plan_text, tmp_path) -> None:
+    from aerohaptix.sim.scene import generate_scene
+    from aerohaptix.sim.scenefile import load_scene, save_scene
+    from aerohaptix.study.design import load_plan
+    from aerohaptix.vest.layout import builtin_layout, layout_to_json, load_layout
+
+    scene = tmp_path / "scene.json"
+    save_scene(generate_scene("forward", seed=1), scene)
+    layout = tmp_path / "layout.json"
+    layout.write_text(layout_to_json(builtin_layout()))
+    plan = tmp_path / "plan.json"
+    plan.write_text(plan_text)
+    for path, load in ((scene, load_scene), (layout, load_layout), (plan, load_plan)):
+        text = path.read_text()
+        i = text.index("{") + 1
+        path.write_text(text[:i] + f'"big": {_BIG}, ' + text[i:])
+        with pytest.raises(ValueError, match=rf"^{path}: .*too long"):
+            load(path)
+
+
+# ------------------------------------------------------------------ flight logs: deep metadata, string times, NaN
+
+
+def _log(tmp_path, name: str = "f.parquet"):
+    from aerohaptix.sim.scene import generate_scene
+    from aerohaptix.sim.trial import run_trial
+
+    r = run_trial(generate_scene("forward", seed=3), "VSC", seed=3, max_time=0.5)
+    return r, r.log.copy(), r.meta
+
+
+def test_a_parquet_log_with_deep_metadata_or_string_times_is_named(tmp_path) -> None:
+    from aerohaptix.loop.interfaces import LoopError
+    from aerohaptix.loop.log import _META_KEY, read_log, write_log
+
+    _, frame, meta = _log(tmp_path)
+    deep = tmp_path / "deep.parquet"
+    write_log(frame, deep, meta)
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(deep)
+    table = table.replace_schema_metadata({_META_KEY: b"[" * 100_000 + b"]" * 100_000})
+    pq.write_table(table, deep)
+    with pytest.raises(LoopError, match="metadata is refused") as info:
+        read_log(deep)
+    assert str(deep) in str(info.value)
+    strings = tmp_path / "strings.parquet"
+    write_log(frame.assign(t=[f"{x:.3f}" for x in frame["t"]]), strings, meta)
+    with pytest.raises(LoopError, match=r"column 't': expected numbers") as info:
+        read_log(strings)
+    assert str(strings) in str(info.value)
+
+
+def test_study_collect_refuses_a_log_with_nan_positions_naming_it(tmp_path, capsys) -> None:
+    from aerohaptix.loop.log import write_log
+
+    r, frame, meta = _log(tmp_path)
+    frame.loc[frame.index[3], "qx"] = float("nan")
+    records = [dict(x) for x in _JOURNAL]
+    records[4] = {**records[4], "log": "trial-01-a1.parquet"}
+    path = _write_journal(tmp_path, records)
+    write_log(frame, path.parent / "trial-01-a1.parquet", meta)
+    code, err = _cli(["study", "collect", str(tmp_path)], capsys)
+    assert code == 2, err
+    assert "trial-01-a1.parquet" in err and "column 'qx'" in err and "row 4" in err, err
+    assert not (tmp_path / "trials.csv").exists()
+
+
+# ------------------------------------------------------------------ layout models and perceptual data
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    pytest.importorskip("torch")
+    from aerohaptix.cli import main
+
+    d = tmp_path_factory.mktemp("model")
+    assert main(["layout", "synth", "-o", str(d / "d.csv"), "--participants", "1",
+                 "--repetitions", "1", "--seed", "1"]) == 0
+    assert main(["layout", "fit", str(d / "d.csv"), "-o", str(d / "m.pt"), "--epochs", "5", "--threads", "1"]) == 0
+    return d / "m.pt"
+
+
+def test_a_model_with_a_nan_bias_is_named(model, tmp_path) -> None:
+    import shutil
+
+    import torch
+
+    from aerohaptix.layoutopt.mapping import MappingError, load_model
+
+    state = torch.load(model, weights_only=True)
+    bias = next(k for k in state if k.endswith("bias"))
+    state[bias][0] = float("nan")
+    bad = tmp_path / "bad.pt"
+    torch.save(state, bad)
+    shutil.copy(model.with_suffix(".json"), bad.with_suffix(".json"))
+    with pytest.raises(MappingError, match=rf"^{bad}: parameter {bias!r}: not finite"):
+        load_model(bad)
+
+
+def test_a_model_whose_body_has_no_path_is_named(model, tmp_path, capsys) -> None:
+    import shutil
+
+    from aerohaptix.layoutopt.mapping import MappingError, load_model
+
+    bad = tmp_path / "bad.pt"
+    shutil.copy(model, bad)
+    meta = json.loads(model.with_suffix(".json").read_text())
+    meta["body"] = {"kind": "mesh", "scale": 1.0}
+    bad.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(MappingError, match=rf"^{bad.with_suffix('.json')}: field 'body.path'"):
+        load_model(bad)
+
+
+def test_perceptual_data_far_off_the_body_is_refused_and_no_infinite_scale_is_written(model, tmp_path) -> None:
+    import pandas as pd
+
+    from aerohaptix.layoutopt.dataset import DatasetError, read_dataset
+
+    d = pd.read_csv(model.parent / "d.csv")
+    d.loc[2, "x"] = 1e300
+    bad = tmp_path / "far.csv"
+    d.to_csv(bad, index=False, float_format="%.17g")
+    with pytest.raises(DatasetError, match=r"row 3, field 'x' \(value 1e\+300\)"):
+        read_dataset(bad)
+    assert not list(tmp_path.glob("*.json"))
+
+
+# ------------------------------------------------------------------ questionnaires, statistics
+
+
+def test_ragged_and_header_only_answer_tables_are_refused(tmp_path, capsys) -> None:
+    from aerohaptix.study.questionnaires import QuestionnaireError, load_responses
+
+    head = "participant,condition,direction,item,value\n"
+    only = tmp_path / "header.csv"
+    only.write_text(head)
+    with pytest.raises(QuestionnaireError, match=rf"^{only}: no answers"):
+        load_responses(only)
+    for line, n in (("P1,VSC,,tlx_mental,50,9", 6), ("P1,VSC,,tlx_mental", 4)):
+        ragged = tmp_path / "ragged.csv"
+        ragged.write_text(head + "P1,VSC,,tlx_physical,50\n" + line + "\n")
+        with pytest.raises(QuestionnaireError, match=rf"^{ragged}: row 3: {n} fields, the header has 5"):
+            load_responses(ragged)
+
+
+def test_huge_finite_values_that_vary_give_the_same_f_as_small_ones() -> None:
+    import pandas as pd
+
+    from aerohaptix.study.stats import rm_anova
+
+    rng = np.random.default_rng(0)
+    rows = [dict(participant=p, condition=c, direction=dr, v=rng.normal() + (c == "B"))
+            for p in range(6) for c in "ABC" for dr in "xy"]
+    d = pd.DataFrame(rows)
+    small = rm_anova(d, "v")
+    for scale in (1e200, 1e-200):
+        big = rm_anova(d.assign(v=d["v"] * scale), "v")
+        assert [e.F for e in big.effects] == pytest.approx([e.F for e in small.effects], rel=1e-9)
+        assert not any("no error variance" in n for n in big.notes)
+
+
+# ------------------------------------------------------------------ the vest: levels, a second open, a bare chain
+
+
+@pytest.mark.parametrize("value,at", [(float("inf"), 5), (2**70, 5), (-(2**70), 9), (1e300, 2), (float("nan"), 7),
+                                      (2**64 - 1, 30), (16.0, 1)])
+def test_vest_set_names_the_element_at_fault(value, at) -> None:
+    from aerohaptix.vest import Vest, builtin_layout
+    from aerohaptix.vest.vest import LevelError
+
+    layout = builtin_layout()
+    levels = [1] * len(layout)
+    levels[at] = value
+    with Vest(layout, keepalive_hz=0, install_signal_handlers=False) as vest:
+        with pytest.raises(LevelError, match=rf"^levels\[{at}\] = .*actuator id {layout.actuators[at].id}\)"):
+            vest.set(levels)
+        with pytest.raises(LevelError, match=rf"^levels\[{at}\] = "):
+            vest.set(np.asarray(levels, dtype=float) if isinstance(value, float) else levels)
+
+
+def test_serial_transport_reopened_is_a_transport_error_naming_the_port() -> None:
+    import os
+    import pty
+
+    from aerohaptix.vest.transports.base import TransportError
+    from aerohaptix.vest.transports.serial import SerialTransport
+
+    master, slave = pty.openpty()
+    try:
+        name = os.ttyname(slave)
+        t = SerialTransport(name)
+        t.open()
+        t.open()  # open twice: nothing happens
+        assert t.is_open
+        t.close()
+        try:
+            t.open()  # again after close: either it opens, or one clear error
+        except TransportError as exc:
+            assert name in str(exc)
+        finally:
+            t.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_serial_chain_mode_with_a_multi_chain_layout_is_refused_before_connecting(capsys) -> None:
+    from aerohaptix._cli import OptionError, open_transport
+    from aerohaptix.vest import builtin_layout
+
+    with pytest.raises(OptionError, match=r"^--serial-mode: .*chain\(s\) \[0, 1"):
+        open_transport("serial", builtin_layout(), port="/dev/does-not-exist", serial_mode="chain")
+    code, err = _cli(["vest", "test", "--transport", "serial", "--port", "/dev/does-not-exist"], capsys)
+    assert code == 2 and err.startswith("error: --serial-mode: "), err

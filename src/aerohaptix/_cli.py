@@ -39,6 +39,7 @@ __all__ = [
     "ble_protocol_option",
     "chain_option",
     "check_choice",
+    "check_serial_chain",
     "fail",
     "force_option",
     "json_option",
@@ -323,7 +324,24 @@ def open_transport(
         return make_transport("ble", **options)
     if not port:
         raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
+    check_serial_chain(layout, serial_mode, chain)
     return make_transport("serial", port=port, mode=serial_mode, chain=chain)
+
+
+def check_serial_chain(layout: Any, serial_mode: str, chain: int = 0) -> None:
+    """Refuse, before any port is opened, a layout a bare serial chain cannot reach (exit 2).
+
+    In ``chain`` mode the port is one chain's wire: a layout with actuators (or
+    start-up commands) on other chains would fail only at its first frame.
+    """
+    if serial_mode != "chain":
+        return
+    chains = {int(a.chain) for a in layout} | {int(s.chain) for s in getattr(layout, "startup", ())}
+    other = sorted(chains - {int(chain)})
+    if other:
+        raise OptionError("--serial-mode", f"layout {layout.name!r} has units on chain(s) {sorted(chains)}, but a bare "
+                          f"serial chain (--serial-mode chain) reaches chain {chain} only; use --serial-mode "
+                          f"control-unit (a control unit's USB port) or a layout on chain {chain}", serial_mode)
 
 
 def set_background_compile() -> None:

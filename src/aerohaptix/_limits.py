@@ -63,6 +63,10 @@ def parse_json(text: str, max_depth: int = MAX_JSON_DEPTH) -> Any:
         doc = json.loads(text)
     except RecursionError:
         raise InputTooLarge(f"JSON nested deeper than {max_depth} levels") from None
+    except json.JSONDecodeError:
+        raise
+    except ValueError as exc:  # an integer beyond Python's digit limit (sys.get_int_max_str_digits)
+        raise InputTooLarge(f"a number too long to read ({str(exc).split(':')[0]})") from None
     if not _depth_ok(doc, max_depth):
         raise InputTooLarge(f"JSON nested deeper than {max_depth} levels")
     return doc

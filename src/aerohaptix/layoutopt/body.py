@@ -562,6 +562,8 @@ def body_from_dict(d: dict[str, Any] | None) -> Body:
             raise BodyError(f"body: unknown field(s) {sorted(unknown)}")
         return ParametricBody(**{k: d[k] for k in keys if k in d})
     if kind == "mesh":
+        if not isinstance(d.get("path"), str) or not d["path"]:
+            raise BodyError(f"body: field 'path': a mesh body needs its mesh file, got {d.get('path')!r}")
         return load_body_mesh(d["path"], scale=d.get("scale", 1.0), up=d.get("up", "z"),
                               reference=d.get("reference"), waist_z=d.get("waist_z"),
                               shoulder_z=d.get("shoulder_z"))

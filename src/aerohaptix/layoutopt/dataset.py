@@ -64,6 +64,7 @@ COLUMNS: tuple[str, ...] = (
 _INT_COLUMNS = ("actuator", "repetition")
 _FLOAT_COLUMNS = ("x", "y", "z", "theta", "phi", "time")
 _ANGLE_TOL = 1e-9
+_MAX_POSITION_M = 10.0
 
 
 class DatasetError(ValueError):
@@ -154,6 +155,9 @@ def validate(df: pd.DataFrame, source: str = "<dataframe>") -> pd.DataFrame:
     phi = np.where(phi <= -math.pi + _ANGLE_TOL, math.pi, np.minimum(phi, math.pi))
     out["phi"] = phi
     _fail_at(source, frame, out["time"].to_numpy() < 0, "time", "time must be >= 0 s", frame["time"])
+    for name in ("x", "y", "z"):  # a point on a torso, metres: 1e300 m is a unit or a typing error
+        _fail_at(source, frame, np.abs(out[name].to_numpy()) > _MAX_POSITION_M, name,
+                 f"a position on the body must be within {_MAX_POSITION_M:g} m of its origin", frame[name])
     key = ["participant", "actuator", "repetition"]
     dup = out.duplicated(key, keep="first").to_numpy()
     if dup.any():

@@ -304,12 +304,32 @@ def load_model(path: str | os.PathLike[str]) -> MappingModel:
         net.load_state_dict(state)
     except (RuntimeError, OSError, ValueError, TypeError, KeyError) as err:
         raise MappingError(f"{pt}: state_dict does not match the sidecar: {err}") from err
+    for name, tensor in net.state_dict().items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise MappingError(f"{pt}: parameter {name!r}: not finite (NaN or infinity); the model cannot map")
     net.eval()
     body = meta.get("body")
+    if body is not None:
+        _check_body_field(body, side)
     data = meta.get("data", {})
     return MappingModel(cfg, net, np.asarray(mean, float), float(scale),
                         body if isinstance(body, dict) else None, data if isinstance(data, dict) else {},
                         [meta["final"]] if isinstance(meta.get("final"), dict) else [])
+
+
+def _check_body_field(body: Any, side: Path) -> None:
+    """The sidecar's ``body``: what :func:`~aerohaptix.layoutopt.body.body_from_dict` rebuilds, checked here."""
+    if not isinstance(body, dict):
+        raise MappingError(f"{side}: field 'body' must be an object, got {body!r}"[:300])
+    kind = body.get("kind")
+    if kind not in ("parametric", "mesh"):
+        raise MappingError(f"{side}: field 'body.kind' must be 'parametric' or 'mesh', got {kind!r}"[:300])
+    if kind == "mesh" and not (isinstance(body.get("path"), str) and body["path"]):
+        raise MappingError(f"{side}: field 'body.path': a mesh body needs its mesh file, got {body.get('path')!r}"[:300])
+    for k, v in body.items():
+        if k not in ("kind", "path", "up", "reference") and v is not None and (
+                isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)):
+            raise MappingError(f"{side}: field 'body.{k}' must be a finite number, got {v!r}"[:300])
 
 
 _SIDECAR_MAX_BYTES = 16 * 2**20
@@ -370,6 +390,8 @@ def fit_mapping(
     pos = df[["x", "y", "z"]].to_numpy(float)
     mean = pos.mean(axis=0)
     scale = float(np.sqrt(np.mean((pos - mean) ** 2))) or 1.0
+    if not (math.isfinite(scale) and np.isfinite(mean).all()):  # positions too large to square
+        raise MappingError(f"{source}: positions too large to fit (output scale {scale!r}); metres expected")
     target = (pos - mean) / scale
 
     old_threads = torch.get_num_threads()

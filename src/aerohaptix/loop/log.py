@@ -362,7 +362,7 @@ def read_log(path: str | Path) -> FlightLog:
         except (ValueError, UnicodeDecodeError) as err:
             raise LoopError("log", str(path), f"not a CSV flight log ({err})") from None
         side = path.with_name(path.name + ".meta.json")
-        meta = json.loads(side.read_text()) if side.is_file() else {}
+        meta = _parse_meta(side.read_text(), path) if side.is_file() else {}
     else:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -372,12 +372,46 @@ def read_log(path: str | Path) -> FlightLog:
         except (pa.ArrowException, OSError, ValueError) as err:
             raise LoopError("log", str(path), f"not a Parquet flight log ({err})") from None
         raw = (table.schema.metadata or {}).get(_META_KEY)
+        meta = _parse_meta(raw, path) if raw else {}
         try:
-            meta = json.loads(raw) if raw else {}
-        except ValueError:
-            raise LoopError("log", str(path), "its aerohaptix metadata is not JSON") from None
-        df = table.to_pandas()
+            df = table.to_pandas()
+        except (pa.ArrowException, ValueError, TypeError) as err:
+            raise LoopError("log", str(path), f"not a Parquet flight log ({err})") from None
     for col in ("t", "qx", "qy", "qz"):
         if col not in df.columns:
             raise LoopError("log", str(path), f"not a flight log: no column {col!r}")
+        _check_finite_column(df, col, path)
     return FlightLog(df, meta if isinstance(meta, dict) else {}, path)
+
+
+def _parse_meta(raw: str | bytes, path: Path) -> Any:
+    """A log's metadata JSON (depth and size limited); a bad one is a :class:`LoopError` naming the file."""
+    from aerohaptix._limits import InputTooLarge, parse_json
+    from aerohaptix.loop.interfaces import LoopError
+
+    try:
+        return parse_json(raw.decode("utf-8") if isinstance(raw, bytes) else raw)
+    except InputTooLarge as err:
+        raise LoopError("log", str(path), f"its aerohaptix metadata is refused ({err})") from None
+    except ValueError:  # JSONDecodeError, UnicodeDecodeError
+        raise LoopError("log", str(path), "its aerohaptix metadata is not JSON") from None
+
+
+def _check_finite_column(df: Any, col: str, path: Path) -> None:
+    """Time and position are numbers, finite on every row (a flight never writes otherwise)."""
+    import pandas as pd
+
+    from aerohaptix.loop.interfaces import LoopError
+
+    raw = df[col]
+    if not pd.api.types.is_numeric_dtype(raw) or pd.api.types.is_bool_dtype(raw):
+        num = pd.to_numeric(raw, errors="coerce")
+        i = int(np.flatnonzero(num.isna().to_numpy())[0]) if num.isna().any() else 0
+        raise LoopError("log", str(path), f"column {col!r}: expected numbers, got {raw.dtype} "
+                                          f"(row {i + 1} is {raw.iloc[i]!r})" if len(raw) else
+                        f"column {col!r}: expected numbers, got {raw.dtype}")
+    bad = np.flatnonzero(~np.isfinite(raw.to_numpy(dtype=float)))
+    if bad.size:
+        i = int(bad[0])
+        raise LoopError("log", str(path), f"column {col!r}: expected a finite number on every row, "
+                                          f"row {i + 1} is {raw.iloc[i]!r}")

@@ -488,6 +488,9 @@ def run(
                     elif transport == "serial":
                         if port is None:
                             raise _bad("--transport serial needs --port")
+                        from aerohaptix._cli import check_serial_chain
+
+                        check_serial_chain(lay, "chain")  # found now, not at the first flight
                         tr = make_transport("serial", port=port)
                     else:
                         tr = make_transport("ble", **({"name": ble_name} if ble_name else {}))

@@ -22,6 +22,7 @@ and loaded as JSON (``aerohaptix-study-plan``, version 1).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -278,6 +279,9 @@ class StudyPlan:
                     pr = need(s, "probe_along_m", where + ".")
                     if not isinstance(pr, int) or isinstance(pr, bool):
                         raise DesignError(f"{source}: {where}.probe_along_m: expected an integer, got {pr!r}")
+                    for key in _TRIAL_INTS:  # every trial has them: the runner and the readers use each
+                        need(s, key, where + ".")
+                _check_step_values(s, f"{source}: {where}")
                 s = dict(s)
                 s["instruments"] = tuple(s.get("instruments", ()))
                 steps.append(Step(**s))
@@ -295,6 +299,30 @@ class StudyPlan:
             probe_range=tuple(d.get("probe_range_m", PROBE_RANGE_M)),  # type: ignore[arg-type]
             notes=tuple(d.get("notes", ())),
         )
+
+
+_TRIAL_INTS = ("block", "position", "index", "map", "map_seed")
+_MAX_SEED = 2**63 - 1
+
+
+def _check_step_values(s: dict[str, Any], where: str) -> None:
+    """Each step field present has the type and range the runner needs (one line naming field and value)."""
+    for key in ("block", "position", "index", "map", "map_seed", "probe_along_m"):
+        if key not in s or (s[key] is None and s.get("kind") != "trial"):
+            continue
+        v = s[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= _MAX_SEED:
+            raise DesignError(f"{where}.{key}: expected an integer 0..2^63-1, got {v!r}")
+    if "duration_s" in s and s["duration_s"] is not None:
+        v = s["duration_s"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+            raise DesignError(f"{where}.duration_s: expected seconds > 0, got {v!r}")
+    for key in ("device",):
+        if key in s and s[key] is not None and not isinstance(s[key], str):
+            raise DesignError(f"{where}.{key}: expected a string, got {s[key]!r}")
+    inst = s.get("instruments", [])
+    if not isinstance(inst, list) or not all(isinstance(x, str) for x in inst):
+        raise DesignError(f"{where}.instruments: expected a list of names, got {inst!r}")
 
 
 def _assign(n: int, n_seq: int, rng: np.random.Generator) -> list[int]:

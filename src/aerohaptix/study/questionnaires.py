@@ -167,10 +167,29 @@ def load_responses(path: str | Path, **kwargs) -> pd.DataFrame:
         if path.suffix.lower() == ".parquet":
             d = pd.read_parquet(path)
         else:
-            d = pd.read_csv(path, keep_default_na=False, dtype=str)
+            _check_rectangular(path)
+            d = pd.read_csv(path, keep_default_na=False, dtype=str, index_col=False)
     except (ValueError, OSError) as exc:
+        if isinstance(exc, QuestionnaireError):
+            raise
         raise QuestionnaireError(f"{path}: cannot read as a table ({exc})") from None
+    if d.empty:
+        raise QuestionnaireError(f"{path}: no answers (only a header)" if len(d.columns) else f"{path}: empty file")
     return validate_responses(d, source=str(path), **kwargs)
+
+
+def _check_rectangular(path: Path) -> None:
+    """Every CSV row has the header's number of fields (pandas would shift a longer row into its index)."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = csv.reader(fh)
+        header = next(rows, None)
+        if header is None:
+            return
+        for line, row in enumerate(rows, start=2):
+            if row and len(row) != len(header):
+                raise QuestionnaireError(f"{path}: row {line}: {len(row)} fields, the header has {len(header)}")
 
 
 def raw_tlx(ratings: Sequence[float]) -> float:

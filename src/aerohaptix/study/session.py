@@ -172,8 +172,75 @@ def read_journal(path: str | Path) -> list[dict[str, Any]]:
                                    field="line", value=n) from None
             if not isinstance(rec, dict) or "type" not in rec:
                 raise SessionError(f"{path}: line {n}: field 'type': missing", field="type", value=None)
+            _check_record(rec, f"{path}: line {n}")
             out.append(rec)
     return out
+
+
+_MAX_ATTEMPT = 1_000_000
+_NEEDS: dict[str, tuple[str, ...]] = {  # fields each record type must have (what the readers index)
+    "session": ("participant",), "instructions": ("item",), "start": ("item", "attempt"),
+    "form": ("item", "attempt", "condition", "rows"), "practice": ("item", "attempt", "condition"),
+    "trial": ("item", "attempt", "condition", "direction"), "probe": ("item", "attempt", "truth", "answer", "score"),
+    "repeat": ("item", "attempt"), "abort": ("item",), "done": (),
+}
+
+
+def _check_record(rec: dict[str, Any], where: str) -> None:
+    """A journal record as the runner writes it: each field the readers use has its type and range.
+
+    A damaged record (edited by hand, a disk error) ends in one :class:`SessionError`
+    naming the file, line, field and value, never in a ``KeyError`` later.
+    """
+    def bad(fld: str, what: str) -> SessionError:
+        v = rec.get(fld)
+        return SessionError(f"{where}: field {fld!r}: expected {what}, got {v!r:.80}", field=fld, value=v)
+
+    kind = rec["type"]
+    if not isinstance(kind, str) or kind not in _NEEDS:
+        raise bad("type", f"one of {', '.join(_NEEDS)}")
+    for fld in _NEEDS[kind]:
+        if fld not in rec:
+            raise SessionError(f"{where}: field {fld!r}: missing in a {kind!r} record", field=fld, value=None)
+    if kind == "session" and (not isinstance(rec["participant"], str) or not rec["participant"]):
+        raise bad("participant", "a participant label")
+    for fld in ("item", "condition", "direction", "status", "log"):
+        if fld in rec and not (isinstance(rec[fld], str) or (fld in ("status", "log") and rec[fld] is None)):
+            raise bad(fld, "a string")
+    if "attempt" in rec:
+        a = rec["attempt"]
+        if isinstance(a, bool) or not isinstance(a, int) or not 0 <= a <= _MAX_ATTEMPT:
+            raise bad("attempt", f"an integer 0..{_MAX_ATTEMPT}")
+    if kind == "form":
+        rows = rec["rows"]
+        if not isinstance(rows, list) or not all(
+                isinstance(r, dict) and isinstance(r.get("item"), str) and isinstance(r.get("value"), int)
+                and not isinstance(r.get("value"), bool) for r in rows):
+            raise bad("rows", "a list of {item, value} answers")
+    if kind == "probe":
+        truth, score, answer = rec["truth"], rec["score"], rec["answer"]
+        if not (isinstance(truth, dict) and isinstance(truth.get("obstacles"), list)
+                and all(isinstance(o, dict) and isinstance(o.get("category"), str) for o in truth["obstacles"])
+                and all(_finite(truth.get(k)) for k in ("t", "along"))):
+            raise bad("truth", "the probe's truth (t, along, obstacles)")
+        if not (isinstance(score, dict) and all(
+                isinstance(score.get(k), int) and not isinstance(score.get(k), bool) and 0 <= score[k] <= _MAX_ATTEMPT
+                for k in ("sa_visual", "sa_haptic"))):
+            raise bad("score", "sa_visual and sa_haptic counts")
+        sectors = answer.get("sectors", []) if isinstance(answer, dict) else None
+        if not isinstance(sectors, list) or not all(isinstance(x, str) for x in sectors):
+            raise bad("answer", "the answer's sectors (a list of names)")
+    for fld in ("metrics",):
+        if fld in rec and not isinstance(rec[fld], dict):
+            raise bad(fld, "an object")
+    for fld in ("frames", "block", "position", "index", "map", "map_seed", "probe_along_m"):
+        v = rec.get(fld)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+            raise bad(fld, "an integer")
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass

@@ -229,6 +229,9 @@ class AnovaResult:
         return "\n".join(f"{e.source}: {e.text()}" for e in self.effects)
 
 
+_RESCALE_ABOVE = 1e100
+
+
 def rm_anova(
     data: pd.DataFrame,
     dv: str,
@@ -267,6 +270,11 @@ def rm_anova(
     n = int(d[subject].nunique())
     if d[dv].nunique() == 1:  # nothing varies: no F can be formed (pingouin would divide 0 by 0)
         return _undefined_anova(dv, within, subject, n, d, correction, tuple(dropped), notes)
+    big = float(np.abs(vals).max())
+    if big > _RESCALE_ABOVE or big < 1.0 / _RESCALE_ABOVE:
+        # sums of squares of 1e200 overflow (F = inf/inf = nan: "no variance" for a column that varies);
+        # F, p and epsilon do not change when every value is divided by the same number
+        d = d.assign(**{dv: vals / big})
     import warnings
 
     try:

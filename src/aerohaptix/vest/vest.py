@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import math
 import os
 import threading
 from collections.abc import Iterator, Mapping, Sequence
@@ -577,13 +578,15 @@ class Vest:
                 f"got shape {arr.shape}"
             )
         if arr.dtype.kind not in "iu":
-            if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+            if (arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))
+                    and np.all((arr >= 0) & (arr <= MAX_DUTY))):
                 arr = arr.astype(np.int64)
-            else:
+            else:  # inf, nan, 2.5, 2**70 (an object array), a string: name the first bad element
                 items = list(levels) if isinstance(levels, list | tuple) else arr.tolist()
                 bad = _first_non_integer(items)
                 raise LevelError(
-                    f"levels[{bad}] = {items[bad]!r} is not an integer level 0..{MAX_DUTY}"
+                    f"levels[{bad}] = {items[bad]!r} (actuator id {self.layout.actuators[bad].id}) "
+                    f"is not an integer level 0..{MAX_DUTY}"
                 )
         lo, hi = arr.min(), arr.max()
         if lo < 0 or hi > MAX_DUTY:
@@ -638,9 +641,14 @@ def _check_freq(f: Any, name: str) -> int:
 
 
 def _first_non_integer(items: list[Any]) -> int:
+    """Index of the first item that is not an integer level 0..MAX_DUTY (an integral float counts)."""
     for i, v in enumerate(items):
         if isinstance(v, np.generic):
             v = v.item()
-        if isinstance(v, bool) or not isinstance(v, int | float) or v != v or float(v) != round(float(v)):
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            return i
+        if isinstance(v, float) and not (math.isfinite(v) and v == int(v)):
+            return i
+        if not 0 <= v <= MAX_DUTY:
             return i
     return 0

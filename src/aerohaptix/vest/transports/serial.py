@@ -149,8 +149,8 @@ class SerialTransport(Transport):
                 write_timeout=self.write_timeout,
                 exclusive=True if "://" not in self.port else None,
             )
-        except (serial.SerialException, OSError, ValueError) as err:
-            self._ser = None
+        except (serial.SerialException, OSError, ValueError, *_termios_errors()) as err:
+            self._ser = None  # termios.error: the tty refused its settings (pyserial lets it through)
             raise TransportError("serial", f"cannot open {self.port}: {err}") from err
 
     def send(self, commands: Sequence[BleCommand]) -> None:
@@ -266,3 +266,11 @@ class SerialTransport(Transport):
     def __repr__(self) -> str:
         extra = f", chain={self.chain}" if self.mode == "chain" else ""
         return f"SerialTransport({self.port!r}, mode={self.mode!r}{extra}, open={self.is_open})"
+
+
+def _termios_errors() -> tuple[type[BaseException], ...]:
+    try:
+        import termios
+    except ImportError:  # pragma: no cover - Windows
+        return ()
+    return (termios.error,)
