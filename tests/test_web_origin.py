@@ -313,3 +313,57 @@ def test_pointing_server_refuses_foreign_origin_null_and_foreign_host() -> None:
         assert _ws_status(s.ws_url, "http://evil.example") == 403
         assert _ws_status(s.ws_url, "null") == 403
         assert _ws_status(s.ws_url, own, host=f"evil.example:{port}") == 403
+
+
+# ------------------------------------------------------------------ the real thing: a browser on a hostile page
+
+
+def test_a_hostile_page_in_chromium_cannot_open_the_panel_socket_nor_rebind_to_it(panel, tmp_path,
+                                                                                  monkeypatch) -> None:
+    """Headless Chromium: a page from another origin opens the panel's WebSocket (refused); a rebinding
+    name mapped to 127.0.0.1 loads the panel (403); the panel's own page opens it (accepted)."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    import viser
+
+    import _chromium
+
+    if not _chromium.os.path.exists(_chromium.CHROMIUM):
+        pytest.skip("chromium not installed")
+    monkeypatch.setattr(_chromium, "FLAGS", [*_chromium.FLAGS, "--host-resolver-rules=MAP evil.example 127.0.0.1"])
+
+    class Evil(BaseHTTPRequestHandler):
+        def log_message(self, *a) -> None:
+            pass
+
+        def do_GET(self) -> None:  # noqa: N802
+            body = b"<html><body>another site</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+    evil = ThreadingHTTPServer(("127.0.0.1", 0), Evil)
+    threading.Thread(target=evil.serve_forever, daemon=True).start()
+    port = panel.server.get_port()
+    probe = (f"new Promise(r => {{ const ws = new WebSocket('ws://127.0.0.1:{port}/', ['viser-v{viser.__version__}']);"
+             " ws.onopen = () => { r('open'); ws.close(); }; ws.onerror = () => r('refused');"
+             " setTimeout(() => r('timeout'), 8000); })")
+    try:
+        with _chromium.launch(tmp_path) as tools:
+            tools.call("Page.enable")
+            tools.call("Page.navigate", url=f"http://localhost:{evil.server_address[1]}/")
+            tools.wait_for("document.body && document.body.innerText.includes('another site')")
+            assert tools.js(probe) == "refused"
+            assert _running(panel) == 0
+            tools.call("Page.navigate", url=f"http://evil.example:{port}/")
+            text = tools.wait_for("document.body && document.body.innerText")
+            assert text.startswith("forbidden: Host"), text
+            tools.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
+            tools.wait_for("document.readyState === 'complete'")
+            assert tools.js(probe) == "open"  # the page's own origin: the same socket opens
+    finally:
+        evil.shutdown()
+        evil.server_close()
