@@ -39,6 +39,7 @@ __all__ = [
     "ble_protocol_option",
     "chain_option",
     "check_choice",
+    "check_serial_chain",
     "fail",
     "force_option",
     "json_option",
@@ -194,14 +195,18 @@ class OutputExistsError(ValueError):
 def refuse_overwrite(paths: Path | Iterable[Path], force: bool) -> None:
     """Raise :class:`OutputExistsError` for the first of ``paths`` that exists, unless ``force``.
 
-    Call it before any work, so nothing is computed for an output that cannot be written.
+    Also an ``OSError`` naming the first that cannot be written (a read-only folder,
+    a parent that is a file).  Call it before any work, so nothing is computed for
+    an output that cannot be written.
     """
-    if force:
-        return
-    for p in [paths] if isinstance(paths, Path) else paths:
-        p = Path(p)
-        if p.exists() and not (p.is_dir() and not any(p.iterdir())):
-            raise OutputExistsError(p)
+    from aerohaptix._durable import check_writable
+
+    paths = [Path(paths)] if isinstance(paths, str | Path) else [Path(p) for p in paths]
+    if not force:
+        for p in paths:
+            if p.exists() and not (p.is_dir() and not any(p.iterdir())):
+                raise OutputExistsError(p)
+    check_writable(*paths)
 
 
 class OptionError(ValueError):
@@ -314,6 +319,8 @@ def open_transport(
     check_board(layout, profile)
     if kind == "serial" and not port:
         raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
+    if kind == "serial":
+        check_serial_chain(layout, serial_mode, chain)
     return vest_transport(kind, layout, profile, port=port, ble_name=ble_name, ble_address=ble_address,
                           serial_mode=serial_mode, chain=chain, clock=clock)
 
@@ -341,6 +348,8 @@ def open_vest(
         resolve_ble_protocol(layout, ble_protocol)
     if kind == "serial" and not port:
         raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
+    if kind == "serial":
+        check_serial_chain(layout, serial_mode, chain)
     return _open(layout, kind, port=port, ble_name=ble_name, ble_address=ble_address, serial_mode=serial_mode,
                  chain=chain, ble_protocol=ble_protocol, wire_log=wire_log, json_batch=json_batch, **options)
 
@@ -356,6 +365,22 @@ def json_batch_option() -> Any:
     """``--json-batch N``: JSON objects per write (the study's firmware executes up to 7)."""
     return typer.Option("--json-batch", min=1, max=7, help="JSON firmware: objects per BLE write, 1..7 "
                         "(default 1, as the study flew; the firmware executes at most 7 and drops the rest).")
+
+
+def check_serial_chain(layout: Any, serial_mode: str, chain: int = 0) -> None:
+    """Refuse, before any port is opened, a layout a bare serial chain cannot reach (exit 2).
+
+    In ``chain`` mode the port is one chain's wire: a layout with actuators (or
+    start-up commands) on other chains would fail only at its first frame.
+    """
+    if serial_mode != "chain":
+        return
+    chains = {int(a.chain) for a in layout} | {int(s.chain) for s in getattr(layout, "startup", ())}
+    other = sorted(chains - {int(chain)})
+    if other:
+        raise OptionError("--serial-mode", f"layout {layout.name!r} has units on chain(s) {sorted(chains)}, but a bare "
+                          f"serial chain (--serial-mode chain) reaches chain {chain} only; use --serial-mode "
+                          f"control-unit (a control unit's USB port) or a layout on chain {chain}", serial_mode)
 
 
 def set_background_compile() -> None:

@@ -72,6 +72,10 @@ def mavlink(
     from aerohaptix.vest import load_layout
 
     check_connection(connect)
+    if log is not None:
+        from aerohaptix._durable import check_writable
+
+        check_writable(log, what="log")  # found now, not after the flight
     lay = load_layout(layout)
     with ExitStack() as stack:
         outlets: Any = None

@@ -455,13 +455,18 @@ def run(
     except ValueError as exc:
         raise _bad(str(exc)) from None
     out = out if out is not None else plan_file.parent
+    from aerohaptix._durable import check_writable
+
+    check_writable(out, what="study folder")  # a read-only folder is found before the first flight
     conditions = set(plan.conditions)
     needs_vest = bool(conditions & {"VSC", "VSA"})
     needs_force = bool(conditions & {"FSC", "FSA"}) and input_ != "simulated"
     hub = SessionHub()
 
     def _term(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+        from aerohaptix.vest.stop import SignalExit
+
+        raise SignalExit(signum)  # the shell's 128 + n, after the finally blocks stopped the vest
 
     old_term = signal.signal(signal.SIGTERM, _term)
     try:
@@ -538,9 +543,14 @@ def run(
             except SessionAborted as exc:
                 typer.echo(f"aborted: {exc}", err=True)
                 raise typer.Exit(1) from None
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, SystemExit) as exc:
+                from aerohaptix.vest.stop import SignalExit
+
+                if isinstance(exc, SystemExit) and not isinstance(exc, SignalExit):
+                    raise
                 typer.echo(f"interrupted: the vest is stopped; run again with --resume to continue {label}", err=True)
-                raise typer.Exit(1) from None
+                code = exc.code if isinstance(exc, SignalExit) else 128 + signal.SIGINT
+                raise typer.Exit(code) from None
             except ValueError as exc:
                 raise _bad(str(exc)) from None
     finally:
