@@ -271,3 +271,46 @@ def test_too_few_participants():
     assert not np.isnan(res.effect("condition").sphericity_p)
     with pytest.raises(StatsError, match="at least 3 participants"):
         rm_anova(_data(n=2), "y")
+
+
+def _no_error_variance(exact: bool) -> pd.DataFrame:
+    """y = a[condition] + b[participant, direction]: the condition's error term (condition x participant) is zero."""
+    rng = np.random.default_rng(3)
+    a = {"NA": 3.0, "FSC": 1.0, "VSC": 0.0} if not exact else {"NA": 3, "FSC": 1, "VSC": 0}
+    b = {(p, d): (rng.normal() if not exact else int(rng.integers(0, 4))) for p in range(1, 6) for d in DIRS}
+    return pd.DataFrame([(p, c, d, a[c] + b[p, d]) for p in range(1, 6) for c in CONDS for d in DIRS],
+                        columns=["participant", "condition", "direction", "y"])
+
+
+@pytest.mark.parametrize("exact", [True, False])
+def test_an_effect_without_error_variance_has_no_f_and_no_p(exact: bool) -> None:
+    """Exactly zero (pingouin: F = inf, p = 0) or a rounding residue (F ~ 1e16, or negative): undefined."""
+    res = rm_anova(_no_error_variance(exact), "y")
+    cond = res.effect("condition")
+    assert np.isnan(cond.F) and np.isnan(cond.p_unc) and np.isnan(cond.p_gg) and np.isnan(cond.p)
+    assert cond.text() == "F(2,8) undefined (no variance)"
+    assert np.isfinite(res.effect("direction").F)  # the effect that varies is still tested
+    assert "no error variance" in " ".join(res.notes)
+    # nothing significant is claimed, so no post-hoc family is run for it
+    ph = posthoc(_no_error_variance(exact), "y", res)
+    assert ph.empty or not (ph["factor"] == "condition").any()
+
+
+def test_analyze_prints_undefined_not_inf(tmp_path) -> None:
+    """`study analyze`: the table and the summary say undefined, never F = inf or p = 0.0000 for such an effect."""
+    from typer.testing import CliRunner
+
+    from aerohaptix.cli import app
+
+    d = _no_error_variance(True).rename(columns={"y": "collision_events"})
+    d["participant"] = [f"P{p:02d}" for p in d["participant"]]
+    d.to_csv(tmp_path / "trials.csv", index=False)
+    res = CliRunner().invoke(app, ["study", "analyze", str(tmp_path / "trials.csv"), "--metrics",
+                                   "collision_events", "--out", str(tmp_path / "a")])
+    assert res.exit_code == 0, res.output
+    row = next(line for line in res.output.splitlines() if line.strip().startswith("│ condition ")
+               or line.lstrip("│ ").startswith("condition "))
+    assert "undefined" in row and "inf" not in row and "0.0000" not in row, row
+    assert "condition: F(2,8) undefined (no variance)" in res.output
+    summary = (tmp_path / "a" / "summary.md").read_text()
+    assert "inf" not in summary and "undefined" in summary

@@ -313,6 +313,7 @@ def analyze(
 
     from aerohaptix.study.simulate import load_trials
     from aerohaptix.study.stats import analyze_trials
+    from aerohaptix.study.stats import format_number as fmt
 
     if out is not None:
         refuse_overwrite(out, force)
@@ -343,9 +344,9 @@ def analyze(
         t = Table(title=f"{m} (n = {an.anova.n})")
         for col in ("effect", "F", "df", "p", "GG eps", "df (GG)", "p (GG)", "Mauchly p"):
             t.add_column(col, justify="right")
-        for e in an.anova.effects:
-            t.add_row(e.source.replace(" * ", "*"), f"{e.F:.3f}", f"{e.df1:g},{e.df2:g}", f"{e.p_unc:.4f}",
-                      f"{e.eps:.3f}", f"{e.df1_gg:.2f},{e.df2_gg:.1f}", f"{e.p_gg:.4f}", f"{e.sphericity_p:.3f}")
+        for e in an.anova.effects:  # an effect without variance: "undefined", never an F or p
+            t.add_row(e.source.replace(" * ", "*"), fmt(e.F), f"{e.df1:g},{e.df2:g}", fmt(e.p_unc, ".4f"),
+                      fmt(e.eps), f"{e.df1_gg:.2f},{e.df2_gg:.1f}", fmt(e.p_gg, ".4f"), fmt(e.sphericity_p))
         console.print(t)
         console.print(an.text(), highlight=False)
         if len(an.posthoc):
@@ -354,8 +355,8 @@ def analyze(
                 pt.add_column(col, justify="right")
             for _, r in an.posthoc.iterrows():
                 at = f"{r['by'][:4]}={_short(r['at'])}" if isinstance(r["by"], str) else "mean"
-                pt.add_row(r["factor"], at, f"{_short(r['a'])}-{_short(r['b'])}", f"{r['mean_diff']:.3f}", f"{r['t']:.3f}",
-                           f"{r['p_unc']:.4f}", f"{r['p_bonf']:.4f}", r["stars"])
+                pt.add_row(r["factor"], at, f"{_short(r['a'])}-{_short(r['b'])}", f"{r['mean_diff']:.3f}", fmt(r["t"]),
+                           fmt(r["p_unc"], ".4f"), fmt(r["p_bonf"], ".4f"), r["stars"])
             console.print(pt)
     answers = None
     if questionnaires is not None:

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from aerohaptix.study.stats import OBJECTIVE_METRICS, MetricAnalysis
+from aerohaptix.study.stats import format_number as fmt
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -188,8 +189,8 @@ def objective_figure(
 def _anova_rows(an: MetricAnalysis) -> list[list[str]]:
     rows = []
     for e in an.anova.effects:
-        rows.append([e.source, f"{e.df1:g}", f"{e.df2:g}", f"{e.F:.3f}", f"{e.p_unc:.4f}", f"{e.eps:.3f}",
-                     f"{e.p_gg:.4f}", f"{e.sphericity_p:.3f}", f"{e.np2:.3f}", e.text()])
+        rows.append([e.source, f"{e.df1:g}", f"{e.df2:g}", fmt(e.F), fmt(e.p_unc, ".4f"), fmt(e.eps),
+                     fmt(e.p_gg, ".4f"), fmt(e.sphericity_p), fmt(e.np2), e.text()])
     return rows
 
 
@@ -198,8 +199,8 @@ _PH_HEAD = ["family", "a", "b", "mean diff", "t", "df", "p (unc.)", "p (Bonferro
 
 
 def _ph_rows(an: MetricAnalysis) -> list[list[str]]:
-    return [[r["family"], str(r["a"]), str(r["b"]), f"{r['mean_diff']:.3f}", f"{r['t']:.3f}", str(r["df"]),
-             f"{r['p_unc']:.4f}", f"{r['p_bonf']:.4f}", r["stars"]] for _, r in an.posthoc.iterrows()]
+    return [[r["family"], str(r["a"]), str(r["b"]), f"{r['mean_diff']:.3f}", fmt(r["t"]), str(r["df"]),
+             fmt(r["p_unc"], ".4f"), fmt(r["p_bonf"], ".4f"), r["stars"]] for _, r in an.posthoc.iterrows()]
 
 
 def _dropped(an: MetricAnalysis) -> list[str]:

@@ -39,6 +39,7 @@ __all__ = [
     "analyze_trials",
     "format_df",
     "format_f",
+    "format_number",
     "format_p",
     "friedman",
     "pairwise_main",
@@ -89,6 +90,11 @@ def format_f(df1: float, df2: float, f: float, p: float) -> str:
     if not np.isfinite(f):
         return f"F({format_df(df1)},{format_df(df2)}) undefined (no variance)"
     return f"F({format_df(df1)},{format_df(df2)}) = {f:.3f}, {format_p(p)}"
+
+
+def format_number(x: float, spec: str = ".3f") -> str:
+    """A table cell: ``x`` in ``spec``, or ``undefined`` when it is not a finite number (no F, no p)."""
+    return format(x, spec) if np.isfinite(x) else "undefined"
 
 
 def stars(p: float) -> str:
@@ -283,6 +289,7 @@ def rm_anova(
         notes = (*notes, f"pingouin could not compute the ANOVA ({type(exc).__name__}: {exc}); no F reported")
         return _undefined_anova(dv, within, subject, n, d, correction, tuple(dropped), notes)
     effects = []
+    tol = 1e-10 * float(((vals - vals.mean()) ** 2).sum())  # sums of squares below this are rounding residue
     for _, r in aov.iterrows():
         if dfcol[1] is None:
             df1 = float(r[dfcol[0]])
@@ -290,6 +297,12 @@ def rm_anova(
         else:
             df1, df2 = float(r[dfcol[0]]), float(r[dfcol[1]])
         f = float(r["F"])
+        # no error variance (F = x/0: pingouin gives inf and p = 0, or a rounding residue gives a huge or
+        # negative F): undefined, no F and no p
+        ss_eff = float(r["SS"]) if "SS" in r and pd.notna(r["SS"]) else math.nan
+        ss_err = ss_eff / f * df2 / df1 if np.isfinite(f) and f > 0 and df1 > 0 else math.nan
+        if not np.isfinite(f) or f < 0 or (np.isfinite(ss_err) and ss_err <= tol):
+            f = math.nan
         k_eps = r.get("eps", np.nan)
         eps = 1.0 if df1 == 1 else float(k_eps) if pd.notna(k_eps) else np.nan
         p_unc = float(r["p_unc"])
@@ -304,7 +317,9 @@ def rm_anova(
         corrected = correction == "gg" or (correction == "auto" and not (p_s >= 0.05))
         np2 = f * df1 / (f * df1 + df2) if np.isfinite(f) else np.nan
         source = str(r["Source"])
-        if not np.isfinite(f):
+        if not np.isfinite(f):  # no correction of an effect that has no F (its epsilon is 0/0 too)
+            p_unc = p_gg = math.nan
+            corrected = False
             notes = (*notes, f"{source}: no error variance, so F is undefined; the other effects are reported")
         effects.append(Effect(source, df1, df2, f, p_unc, eps, p_gg, w_s, p_s, np2, corrected))
     return AnovaResult(dv, within, subject, n, tuple(effects), correction, tuple(dropped), notes)
