@@ -398,3 +398,38 @@ def test_every_flight_of_a_session_shows_the_operator_view(tmp_path: Path) -> No
     assert len({id(s) for s, _ in made}) == len(made)  # each flight its own scene
     assert all(v.observed > 0 for _, v in made)
     assert all(v._stop.is_set() for _, v in made)  # closed after its flight
+
+
+def test_trial_time_leaves_out_the_probe_and_the_pause(tmp_path: Path) -> None:
+    """A paced flight held 1.5 s for the probe and 1 s for a pause: duration_s is the flight's, frames / 50 Hz."""
+    import threading
+
+    from aerohaptix.study.session import FlightControl, FlightRequest
+
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=True, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 3, "along_range": (6.0, 12.0)}, max_time=20)
+    hub = SessionHub()
+
+    def on_probe(truth):
+        time.sleep(1.5)  # the participant thinks
+        return {}
+
+    def pauser():  # the experimenter's pause, mid-flight after the probe, from another thread
+        while hub.status.get("along", 0) < 7:
+            time.sleep(0.01)
+        hub.control("pause")
+        time.sleep(1.0)
+        hub.control("resume")
+
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 4.0, None, tmp_path / "t.parquet")
+    threading.Thread(target=pauser, daemon=True).start()
+    hub.flight(True)
+    out = flight(req, FlightControl(hub, on_probe))
+    m = out.metrics
+    assert out.status == "completed"
+    assert out.probe_s == pytest.approx(1.5, abs=0.3) and out.pause_s == pytest.approx(1.0, abs=0.3)
+    assert out.seconds > m["duration_s"] + 2.0  # the wall time holds both
+    assert m["duration_s"] == pytest.approx((m["frames"] - 1) / 50.0, abs=0.1)
+    assert m["mean_speed_mps"] == pytest.approx(m["distance_m"] / m["duration_s"])
+    log = pd.read_parquet(out.log_path)
+    assert float(log["t"].diff().max()) < 0.1  # no jump in the log's time at the probe or the pause

@@ -8,8 +8,10 @@ operators alike: the files are the same) and writes, into the study folder:
   last one not voided by a repeat): the plan's columns, ``attempt``,
   ``repeats`` (attempts voided before it), ``status``, the metrics
   (recomputed from the flight's Parquet log with :func:`aerohaptix.loop.compute_metrics`
-  when it is there, else as journalled), ``completed``, ``frames``, ``log``, and
-  the probe scores ``sa_visual`` / ``sa_haptic``;
+  when it is there, else as journalled; ``duration_s`` is flight time, without the
+  probe and the experimenter's pauses), ``completed``, ``frames``, ``pause_s`` and
+  ``probe_s`` (wall seconds the flight stood still for them), ``log``, and the probe
+  scores ``sa_visual`` / ``sa_haptic``;
 * ``answers.csv``: the long-format answers of :mod:`aerohaptix.study.questionnaires`
   (every form's TLX ratings and weights and Likert items, and the two probe
   scores per trial), for ``study analyze --questionnaires``;
@@ -83,7 +85,8 @@ def collect_study(study_dir: str | Path) -> dict[str, pd.DataFrame]:
                        "map": r.get("map"), "map_seed": r.get("map_seed"), "probe_along_m": r.get("probe_along_m"),
                        "item": r["item"], "attempt": r["attempt"], "repeats": voided.get(r["item"], 0),
                        "status": r.get("status"), **_trial_metrics(jp.parent, r),
-                       "completed": r.get("status") == "completed", "frames": r.get("frames"), "log": r.get("log"),
+                       "completed": r.get("status") == "completed", "frames": r.get("frames"),
+                       "pause_s": r.get("pause_s", 0.0), "probe_s": r.get("probe_s", 0.0), "log": r.get("log"),
                        "sa_visual": score.get("sa_visual"), "sa_haptic": score.get("sa_haptic")}
                 trials.append(row)
                 if pr is not None:

@@ -84,6 +84,15 @@ class _Gate:
         self.probe_at = None if self.fired else float(request.probe_along_m) * min(1.0, scene.tunnel.length / 50.0)
         self.last: Any = None  # the last FrameSnapshot (set by the observer)
         self.frames = 0
+        # wall seconds the flight stood still for the experimenter's pause and for the probe: the
+        # flight's clock (:meth:`clock`) leaves them out, so the log's t is flight time
+        self.pause_s = 0.0
+        self.probe_s = 0.0
+        self.view: Any = None  # the operator view of this flight (blanked during the probe)
+
+    def clock(self) -> float:
+        """The loop's clock: the wall clock less the time held for pauses and the probe."""
+        return time.perf_counter() - self.pause_s - self.probe_s
 
     def observe(self, snapshot: Any) -> None:
         self.last = snapshot
@@ -103,13 +112,22 @@ class _Gate:
             was_paused[0] = True
             self._pause()
 
-        self.control.check(on_pause)
+        t0 = time.perf_counter()
+        try:
+            self.control.check(on_pause)
+        finally:
+            if was_paused[0]:
+                self.pause_s += time.perf_counter() - t0
         if was_paused[0] and self.vest is not None and self.vest.last is not None:
             self.vest.set(self.vest.last)
         along = float(self.scene.along(obs.q))
         if not self.fired and along > self.probe_at:
             self.fired = True
-            self._probe(obs)
+            t0 = time.perf_counter()
+            try:
+                self._probe(obs)
+            finally:
+                self.probe_s += time.perf_counter() - t0
         cmd = self.inner.act(obs)
         self.frames += 1
         if self.frames % 10 == 1:
@@ -206,6 +224,7 @@ class LiveFlight:
         practice = request.probe_along_m is None
         budget = float(request.duration_s) if practice else self.max_time
         frames, part, results = 0, 0, []
+        held = [0.0, 0.0]  # seconds paused by the experimenter, seconds in the probe
         while True:
             world = self._world(scene)
             view = self.view(scene, self.layout) if self.view is not None else None
@@ -225,6 +244,7 @@ class LiveFlight:
                                  yaw_free=scene.direction == "upward",
                                  observers=[gate.observe] + ([view] if view is not None else [])
                                  + ([self.lsl] if self.lsl is not None else []), log_path=path,
+                                 clock=gate.clock,
                                  meta={"study_item": request.item, "attempt": request.attempt})
             finally:
                 if view is not None:
@@ -238,6 +258,8 @@ class LiveFlight:
             if res.stop_reason == "interrupted":  # Ctrl-C: the stops and the log are out; end the session
                 raise KeyboardInterrupt
             frames += res.frames
+            held[0] += gate.pause_s
+            held[1] += gate.probe_s
             results.append(res)
             if not practice:
                 status = {"goal": "completed", "duration": "timeout"}.get(res.stop_reason, res.stop_reason)
@@ -251,7 +273,7 @@ class LiveFlight:
             metrics = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v) if isinstance(v, float) else int(v))
                        for k, v in results[0].metrics.items()}
         return FlightOutcome(status, frames, metrics, results[0].log_path, time.monotonic() - wall0,
-                             float(scene.tunnel.length))
+                             float(scene.tunnel.length), pause_s=held[0], probe_s=held[1])
 
 
 def _fsync(path: Path) -> None:

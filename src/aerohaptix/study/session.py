@@ -23,7 +23,8 @@ is flown or asked twice.  Records (``type``)::
     start       item, attempt                       an item begins
     probe       item, attempt, truth, answer, score the probe answer (mid-flight)
     trial       item, attempt, status, metrics, log  a flight ended: completed | timeout | repeated
-    practice    item, attempt, status, seconds
+                (also frames, seconds: wall time, pause_s / probe_s: the parts of it held still)
+    practice    item, attempt, status, seconds, pause_s
     form        item, attempt, condition, rows      validated long-format answers
     instructions item
     repeat      item, attempt                       the experimenter voided a finished attempt
@@ -374,7 +375,12 @@ class FlightRequest:
 
 @dataclass(frozen=True)
 class FlightOutcome:
-    """How a flight ended: ``completed`` (past the end), ``timeout`` (max time) or ``practice`` (time up)."""
+    """How a flight ended: ``completed`` (past the end), ``timeout`` (max time) or ``practice`` (time up).
+
+    ``seconds`` is the wall time from start to end; ``pause_s`` and ``probe_s`` the
+    parts of it the flight stood still (the experimenter's pauses, the probe), which
+    the flight time of the log and the metrics (``duration_s``) leave out.
+    """
 
     status: str
     frames: int
@@ -382,6 +388,8 @@ class FlightOutcome:
     log_path: Path | None
     seconds: float
     goal_m: float | None = None
+    pause_s: float = 0.0
+    probe_s: float = 0.0
 
 
 class FlightControl:
@@ -622,6 +630,7 @@ def run_session(
             journal.append(record)
             continue
         record.update(status=outcome.status, frames=outcome.frames, seconds=outcome.seconds, goal_m=outcome.goal_m,
+                      pause_s=round(float(outcome.pause_s), 3), probe_s=round(float(outcome.probe_s), 3),
                       log=outcome.log_path.name if outcome.log_path is not None else None)
         if is_trial:
             record.update(position=s.position, index=s.index, map=s.map, map_seed=s.map_seed,
