@@ -386,11 +386,14 @@ def test_every_flight_of_a_session_shows_the_operator_view(tmp_path: Path) -> No
     try:
         flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), vest=vest, realtime=False,
                             tunnel_length=15.0, scene_config={"n_obstacles": 5, "along_range": (4.0, 12.0)},
-                            max_time=30, view=make_view)
+                            max_time=30, view=make_view, wait_for_view=False)
         hub = SessionHub()
         t, _ = drive_in_thread(hub)
         run_session(plan, "P01", tmp_path, flight, hub, practice_s=0.5)
         t.join(10)
+        assert sum(not v._stop.is_set() for _, v in made) == 1  # the last one is kept up with its summary
+        assert made[-1][1].view.summary.startswith("**Flight over**")
+        flight.close()
     finally:
         vest.close()
     flights = [r for r in read_journal(tmp_path / "P01" / "journal.jsonl") if r.get("type") in ("trial", "practice")]

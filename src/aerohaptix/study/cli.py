@@ -412,7 +412,7 @@ def run(
     max_time: Annotated[float, typer.Option(help="Give up a trial after this many seconds.")] = 120.0,
     fast: Annotated[bool, typer.Option("--fast", help="Do not pace flights to the wall clock (sim world, simulated input).")] = False,
     quick: Annotated[bool, typer.Option("--quick", help="Short tunnels (15 m, 5 obstacles), as `simulate --quick`.")] = False,
-    operator_seed: Annotated[int, operator_seed_option("--input simulated: seed of the simulated operator.")] = 0,
+    operator_seed: Annotated[int, operator_seed_option("--input simulated: seed of the simulated operator (participant N: seed + N - 1).")] = 0,
     host: Annotated[str, typer.Option(help="Address of the session page (loopback unless --allow-remote).")] = "127.0.0.1",
     http_port: Annotated[int, typer.Option(help="Port of the session page (0: any free port).")] = 8770,
     allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Allow a non-loopback --host.")] = False,
@@ -426,6 +426,8 @@ def run(
     view_port: Annotated[int, typer.Option(min=1, max=65535, help="Port of the operator view (every flight serves it there; the page reconnects).")] = 8080,
     lsl: Annotated[bool, typer.Option("--lsl/--no-lsl", help="Publish LSL streams and markers of the session (docs/lsl.md; extra 'lsl').")] = False,
     lsl_prefix: Annotated[str, typer.Option(help="Prefix of the LSL stream names.")] = "aerohaptix",
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Pilot the protocol without a person: a simulated operator flies (--input simulated) and a simulated participant answers every page through the session's HTTP endpoints.")] = False,
+    probe_error_rate: Annotated[float, typer.Option(help="--dry-run: probability that the simulated participant gets a probe sector wrong (0..1).")] = 0.1,
 ) -> None:
     """Walk one participant through their part of the plan in the browser (practice, trials, probes, forms)."""
     import signal
@@ -442,13 +444,19 @@ def run(
                                  ("--transport", transport, ("virtual", "ble", "serial"))):
         if value not in options:
             raise _bad(f"{name}: expected one of {', '.join(options)}, got {value!r}")
+    if dry_run:
+        if input_ not in ("auto", "simulated"):
+            raise _bad(f"--dry-run: a simulated participant flies with --input simulated, not --input {input_}")
+        if not 0.0 <= probe_error_rate <= 1.0:
+            raise _bad(f"--probe-error-rate: expected a probability 0..1, got {probe_error_rate!r}")
+        input_ = "simulated"
     if fast and (world != "sim" or input_ != "simulated"):
         raise _bad("--fast: only the sim world with --input simulated can fly unpaced")
     if practice_s is not None and not practice_s >= 0:
         raise _bad(f"--practice-s: expected >= 0 seconds, got {practice_s!r}")
     try:
         plan = load_plan(plan_file)
-        label, _ = participant_label(participant, plan)
+        label, number = participant_label(participant, plan)
     except FileNotFoundError:
         raise _bad(f"{plan_file}: no such file") from None
     except ValueError as exc:
@@ -492,16 +500,28 @@ def run(
                 vest = stack.enter_context(Vest(lay, tr))
             falcon = None
             if needs_force or input_ == "falcon":
-                from aerohaptix.teleop.falcon import FalconClient
+                from aerohaptix.teleop.falcon import FalconClient, FalconError
 
-                falcon = stack.enter_context(FalconClient(falcon_host, falcon_port))
+                try:
+                    falcon = stack.enter_context(FalconClient(falcon_host, falcon_port))
+                except FalconError as exc:
+                    raise _bad(f"{exc}; without a Falcon, --input simulated flies a simulated operator "
+                               "(or --falcon-host/--falcon-port name the Falcon server)") from None
+            if input_ == "gamepad" or (input_ == "auto" and conditions - {"FSC", "FSA"}):
+                from aerohaptix.teleop.inputs import GamepadInput, InputError
+
+                try:
+                    GamepadInput(gamepad)
+                except (InputError, ImportError) as exc:
+                    raise _bad(f"gamepad: {exc}; without a gamepad, --input simulated flies a simulated operator "
+                               "(or --gamepad N picks another one)") from None
 
             def inputs(w: object, scene: object, req: object) -> object:
                 kind = input_
                 if kind == "auto":
                     kind = "falcon" if req.condition in ("FSC", "FSA") else "gamepad"
                 if kind == "simulated":
-                    return simulated_input(w, scene, operator_seed, req.condition)
+                    return simulated_input(w, scene, operator_seed + number - 1, req.condition)  # one per participant
                 if kind == "falcon":
                     from aerohaptix.teleop.falcon import FalconInput
 
@@ -530,17 +550,31 @@ def run(
                                                              prefix=lsl_prefix))
                 except ImportError as exc:
                     raise _bad(f"--lsl: {exc}") from None
+            server.study_dir = Path(out)  # the replay links of the operator view's end-of-flight summary
             flight = LiveFlight(inputs, world=world, vest=vest, force_device=falcon, preset=preset, layout=layout,
                                 realtime=not fast, max_time=max_time,
-                                airsim={"host": airsim_host, "port": airsim_port}, view=make_view, lsl=outlets, **kw)
+                                airsim={"host": airsim_host, "port": airsim_port}, view=make_view, lsl=outlets,
+                                replay_url=lambda log: f"{server.url}replay/{label}/{log.name}", **kw)
+            stack.callback(flight.close)
             typer.echo(f"session page: {server.url}  experimenter: {server.url}?experimenter=1", err=True)
             if make_view is not None:
+                hub.info["view_url"] = f"http://{host}:{view_port}/"
                 typer.echo(f"operator view (during flights): http://{host}:{view_port}", err=True)
+            participant_bot = None
+            if dry_run:
+                from aerohaptix.study.dryrun import SimulatedParticipant
+
+                participant_bot = SimulatedParticipant(server.url, hub, seed=operator_seed * 1000 + number,
+                                                       error_rate=probe_error_rate).start()
+                stack.callback(participant_bot.stop)
+                typer.echo(f"dry run: a simulated participant answers every page (probe error rate "
+                           f"{probe_error_rate:g})", err=True)
+            device = {"simulated": "simulated operator", "gamepad": "gamepad", "falcon": "Falcon"}.get(input_)
             try:
                 res = run_session(plan, label, out, flight, hub, resume=resume, practice_s=practice_s,
-                                  plan_source=str(plan_file),
+                                  plan_source=str(plan_file), device=device,
                                   on_event=outlets.markers.push if outlets is not None else None)
-                time.sleep(max(linger, 0.0))
+                time.sleep(max(linger, 0.0) if not dry_run else 0.0)
             except SessionAborted as exc:
                 typer.echo(f"aborted: {exc}", err=True)
                 raise typer.Exit(1) from None
@@ -549,6 +583,8 @@ def run(
                 raise typer.Exit(1) from None
             except ValueError as exc:
                 raise _bad(str(exc)) from None
+            if participant_bot is not None and participant_bot.error:
+                raise _bad(f"--dry-run: the simulated participant's answer was refused: {participant_bot.error}")
     finally:
         signal.signal(signal.SIGTERM, old_term)
     typer.echo(f"session of {res.participant} complete ({len(res.ran)} items now, {len(res.skipped)} done before); "

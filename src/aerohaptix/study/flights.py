@@ -11,7 +11,10 @@ AirSim drone is told to hold).  The ground truth is what the operator was shown
 that frame (the world's camera mask in the observation) and what the feedback was
 rendering: the obstacles of the last frame's feedback, recomputed from that frame's
 state and stick (:func:`aerohaptix.study.probe.rendered_obstacles`).  As in the
-authors' study the vest keeps its state during the probe.  A pause by the
+authors' study the vest keeps its state during the probe, while the operator view
+is blanked (the probe is blind: nothing of the scene on any page the participant
+sees).  Flight time (the log's ``t``, ``duration_s``) leaves out the probe and the
+experimenter's pauses: the loop's clock stops while they hold.  A pause by the
 experimenter holds the drone and stops the vest, and the levels are restored on
 resume.  A repeat or an abort raises inside the loop, whose ``finally`` zeroes the
 force, stops the vest, holds the drone and writes the log.
@@ -147,7 +150,14 @@ class _Gate:
                             visible=obs.visible, rendered=rendered, preset=self.preset, layout=self.layout)
         if self.markers is not None:
             self.markers.push("probe_pause", item=self.req.item, along=round(float(self.scene.along(obs.q)), 3))
-        self.control.probe(truth)
+        blank = getattr(self.view, "blank", None)
+        if callable(blank):  # the probe is blind: the operator view shows nothing of the scene
+            blank()
+        try:
+            self.control.probe(truth)
+        finally:
+            if callable(blank):
+                self.view.unblank()
         if self.markers is not None:
             self.markers.push("probe_resume", item=self.req.item)
 
@@ -168,7 +178,11 @@ class LiveFlight:
     simulated operator needs none).  ``realtime=False`` flies as fast as the
     machine can (simulator only).  ``view(scene, layout)``: makes the operator view
     of one flight (a loop observer with ``close()``, e.g. :class:`aerohaptix.view.LiveView`
-    on a fixed port, which the participant's page reconnects to for every flight).
+    on a fixed port, which the participant's page reconnects to for every flight):
+    with ``wait_for_view`` a flight starts only once a browser shows it (or the
+    experimenter says go), and after the flight the view keeps its last picture with
+    a summary (flight time, collisions, a link to the replay: ``replay_url(log)``)
+    until the next flight or :meth:`close`.
     ``lsl``: an :class:`aerohaptix.bridge.lsl.LslOutlets`: every frame on its streams,
     and the markers ``trial_start``, ``trial_end``, ``probe_pause``, ``probe_resume``.
     """
@@ -190,6 +204,8 @@ class LiveFlight:
         airsim: dict[str, Any] | None = None,
         view: Callable[[Any, Any], Any] | None = None,
         lsl: Any = None,
+        wait_for_view: bool = True,
+        replay_url: Callable[[Path], str] | None = None,
     ) -> None:
         if world not in ("sim", "airsim"):
             raise ValueError(f"world: expected 'sim' or 'airsim', got {world!r}")
@@ -202,6 +218,25 @@ class LiveFlight:
         self.airsim = dict(airsim or {})
         self.view = view
         self.lsl = lsl
+        self.wait_for_view = bool(wait_for_view)
+        self.replay_url = replay_url
+        self._kept_view: Any = None  # the last flight's view, kept up with its summary until the next one
+
+    def close(self) -> None:
+        """Close the operator view kept up after the last flight."""
+        view, self._kept_view = self._kept_view, None
+        if view is not None:
+            view.close()
+
+    def _summary(self, res: Any, status: str, log_path: Path | None) -> str:
+        m = res.metrics
+        link = ""
+        if log_path is not None:
+            link = (f" · [replay of this flight]({self.replay_url(log_path)})" if self.replay_url is not None
+                    else f" · replay: `aerohaptix view replay {log_path}`")
+        return (f"**Flight over** ({status}): {float(m['duration_s']):.1f} s of flight · "
+                f"{float(m['distance_m']):.1f} m · collisions {int(m['collision_events'])} "
+                f"({int(m['collided_frames'])} frames in contact){link}")
 
     def _world(self, scene: Any) -> Any:
         if self.world_kind == "sim":
@@ -227,11 +262,19 @@ class LiveFlight:
         held = [0.0, 0.0]  # seconds paused by the experimenter, seconds in the probe
         while True:
             world = self._world(scene)
-            view = self.view(scene, self.layout) if self.view is not None else None
+            view = None
+            if self.view is not None:
+                self.close()  # the previous flight's view frees its port for this one
+                view = self.view(scene, self.layout)
+            ended = False
             try:
+                if view is not None and self.wait_for_view and hasattr(view, "connected"):
+                    # a browser that connects late must not miss the start: wait for it (or the experimenter's go)
+                    control.wait_start(lambda view=view: view.connected, "the operator view")
                 markers = self.lsl.markers if self.lsl is not None else None
                 gate = _Gate(as_operator(self.operator(world, scene, request)), world, scene, control, request,
                              vest, self.preset, self.layout, self.world_kind != "sim", markers)
+                gate.view = view
                 if markers is not None:
                     markers.push("trial_start", item=request.item, kind=request.kind, attempt=request.attempt,
                                  condition=request.condition, direction=request.direction, map_seed=request.map_seed)
@@ -246,9 +289,16 @@ class LiveFlight:
                                  + ([self.lsl] if self.lsl is not None else []), log_path=path,
                                  clock=gate.clock,
                                  meta={"study_item": request.item, "attempt": request.attempt})
+                ended = True
             finally:
                 if view is not None:
-                    view.close()
+                    if ended and callable(getattr(view, "finish", None)):
+                        # the view keeps the last picture with a summary until the next flight
+                        st = {"goal": "completed", "duration": "timeout"}.get(res.stop_reason, res.stop_reason)
+                        view.finish(self._summary(res, st, res.log_path))
+                        self._kept_view = view
+                    else:
+                        view.close()
                 if self.world_kind != "sim":
                     world.__exit__(None, None, None)
             if markers is not None:

@@ -31,7 +31,7 @@ from aerohaptix.study.questionnaires import (
     validate_responses,
 )
 
-__all__ = ["TLX_PAIRS", "form_rows", "form_spec", "pair_key"]
+__all__ = ["TLX_PAIRS", "FormIncomplete", "form_problems", "form_rows", "form_spec", "pair_key"]
 
 #: the 15 pairwise comparisons of the weighted NASA-TLX
 TLX_PAIRS: tuple[tuple[str, str], ...] = tuple(combinations(TLX_SUBSCALES, 2))
@@ -55,6 +55,38 @@ def form_spec(condition: str) -> dict[str, Any]:
         "likert": [{"key": k, "text": t, "low": 1, "high": 7, "anchors": list(_LIKERT_ANCHORS)}
                    for k, t in LIKERT_QUESTIONS.items()],
     }
+
+
+class FormIncomplete(QuestionnaireError):
+    """Items of a submitted form left unanswered (or not valid): all of them at once.
+
+    ``fields`` are the page's keys (``tlx.mental``, ``pairs.mental|physical``,
+    ``likert.control_q1``), for the page to highlight; ``message`` is the
+    participant's wording; ``str()`` the developer's (the fields by name).
+    """
+
+    def __init__(self, fields: Sequence[str]) -> None:
+        self.fields = list(fields)
+        n = len(self.fields)
+        self.message = ("Please answer every question: " + ("1 question is" if n == 1 else f"{n} questions are")
+                        + " not answered yet (marked in red).")
+        super().__init__(f"form: unanswered or invalid: {', '.join(self.fields)}")
+
+
+def _valid_scale(v: Any, low: int, high: int, step: int) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, int | float) and v == int(v) and low <= v <= high
+            and (int(v) - low) % step == 0)
+
+
+def form_problems(answer: Any) -> list[str]:
+    """Every item of ``answer`` that is missing or not a valid answer, in the form's order (empty: complete)."""
+    if not isinstance(answer, dict):
+        answer = {}
+    parts = {k: (answer.get(k) if isinstance(answer.get(k), dict) else {}) for k in ("tlx", "pairs", "likert")}
+    out = [f"tlx.{s}" for s in TLX_SUBSCALES if not _valid_scale(parts["tlx"].get(s), 0, 100, 5)]
+    out += [f"pairs.{pair_key(a, b)}" for a, b in TLX_PAIRS if parts["pairs"].get(pair_key(a, b)) not in (a, b)]
+    out += [f"likert.{k}" for k in LIKERT_QUESTIONS if not _valid_scale(parts["likert"].get(k), 1, 7, 1)]
+    return out
 
 
 def form_rows(answer: Any, participant: str, condition: str, *, conditions: Sequence[str],

@@ -43,6 +43,7 @@ __all__ = [
     "ProbeScore",
     "ProbeTruth",
     "TruthObstacle",
+    "orientation",
     "probe_truth",
     "rendered_obstacles",
     "score_probe",
@@ -55,6 +56,35 @@ SECTORS: tuple[str, ...] = ("front", "front-left", "left", "back-left", "back", 
 #: the category of an obstacle at the pause
 CATEGORIES: tuple[str, ...] = ("visual", "haptic", "unperceived")
 _ELEVATION = math.radians(45.0)
+
+
+#: per tunnel: the sector that is "ahead" in the tunnel (the flying direction) and "behind" (passed)
+_AHEAD: dict[str, tuple[str, str]] = {"forward": ("front", "back"), "right": ("right", "left"),
+                                      "upward": ("above", "below")}
+_ORIENTATION_TEXT: dict[str, str] = {
+    "forward": "In this tunnel you fly forward, the way the camera looks: obstacles ahead of you in the tunnel "
+               "are in front of the drone, those you have passed are behind it.",
+    "right": "In this tunnel you fly to the drone's right: the camera looks at the side wall of the tunnel. "
+             "Obstacles ahead of you in the tunnel are on the drone's right, those you have passed are on its left.",
+    "upward": "In this tunnel you fly upward: the camera looks at the side wall of the tunnel. Obstacles ahead "
+              "of you in the tunnel are above the drone, those you have passed are below it.",
+}
+
+
+def orientation(direction: str) -> dict[str, str]:
+    """What the probe page tells a participant flying ``direction``: sectors are the drone's, not the tunnel's.
+
+    The sectors are relative to the drone's heading, which is where the camera looks
+    (the figure's top); only in the forward tunnel is that also the flying
+    direction.  Returns ``{"ahead", "behind", "text", "figure"}`` (``ahead``: the
+    sector the tunnel continues in).
+    """
+    if direction not in _AHEAD:
+        raise ProbeError(f"direction: expected one of {', '.join(_AHEAD)}, got {direction!r}", field="direction",
+                         value=direction)
+    ahead, behind = _AHEAD[direction]
+    return {"ahead": ahead, "behind": behind, "text": _ORIENTATION_TEXT[direction],
+            "figure": "Seen from above: the top of the figure is the drone's front, where the camera looks."}
 
 
 class ProbeError(ValueError):

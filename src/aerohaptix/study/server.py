@@ -3,6 +3,9 @@
 * ``GET /`` the participant's page (``web/study.html``); ``GET /?experimenter=1``
   the same page with the experimenter's controls (pause, resume, repeat, abort).
 * ``GET /state`` the page on show as JSON (the page polls it).
+* ``GET /replay/<participant>/<log>.parquet`` a flight of this study (``study_dir``)
+  as viser's static 3-D replay page (built on the first request, kept beside the
+  log as ``<log>.replay.html``): the operator view's end-of-flight link.
 * ``POST /answer`` ``{"seq": n, "kind": "...", "data": {...}}`` a participant's
   answer; ``POST /control`` ``{"action": "pause" | "resume" | "repeat" | "abort"}``.
   Replies ``{"ok": true}`` or ``{"ok": false, "error": "..."}`` (HTTP 400).
@@ -16,9 +19,11 @@ in the same browser cannot answer or abort.
 from __future__ import annotations
 
 import json
+import re
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 from aerohaptix.layoutopt.pointing import _check_listen
@@ -40,6 +45,29 @@ class SessionServer:
         self._page = resources.files("aerohaptix").joinpath("web", "study.html").read_bytes()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
+        #: the study folder whose flight logs ``/replay/...`` serves (None: no replays)
+        self.study_dir: Path | None = None
+        self._replay_lock = threading.Lock()
+
+    def _replay(self, path: str) -> tuple[int, bytes, str]:
+        """``/replay/P01/trial-01-a1.parquet``: the log's replay page (only logs under the study folder)."""
+        m = re.fullmatch(r"/replay/(P\d+)/([A-Za-z0-9_.-]+\.parquet)", path)
+        if self.study_dir is None or m is None:
+            return 404, b'{"ok": false, "error": "not found"}', "application/json"
+        log = Path(self.study_dir) / m.group(1) / m.group(2)
+        page = log.with_name(log.name + ".replay.html")
+        with self._replay_lock:  # built once, however many clicks
+            if not page.exists():
+                if not log.is_file():
+                    return 404, b'{"ok": false, "error": "no such flight log"}', "application/json"
+                from aerohaptix.view.replay import load_flight, save_replay_html
+
+                try:
+                    save_replay_html(load_flight(log), page)
+                except (ValueError, OSError, ImportError) as exc:
+                    return 500, json.dumps({"ok": False, "error": f"replay of {log.name}: {exc}"}).encode(), \
+                        "application/json"
+        return 200, page.read_bytes(), "text/html; charset=utf-8"
 
     @property
     def url(self) -> str:
@@ -72,6 +100,8 @@ class SessionServer:
                     self._send(200, server._page, "text/html; charset=utf-8")
                 elif path == "/state":
                     self._send(200, json.dumps(server.hub.state(), default=str).encode())
+                elif path.startswith("/replay/"):
+                    self._send(*server._replay(path))
                 else:
                     self._send(404, b'{"ok": false, "error": "not found"}')
 

@@ -72,7 +72,7 @@ __all__ = [
     "session_state",
 ]
 
-CONTROL_ACTIONS: tuple[str, ...] = ("pause", "resume", "repeat", "abort")
+CONTROL_ACTIONS: tuple[str, ...] = ("pause", "resume", "repeat", "abort", "go")
 _INSTRUCTIONS = (
     "Thank you for taking part. You will fly a drone through tunnels with obstacles, under three feedback "
     "conditions. Each condition starts with a practice flight; then you fly three tunnels (forward, right, "
@@ -246,6 +246,11 @@ class SessionHub:
         self.flight_running = False
         self.status: dict[str, Any] = {}
         self.closed = False
+        #: shown on every page (e.g. ``view_url``, the operator view's address)
+        self.info: dict[str, Any] = {}
+        self.waiting: str | None = None  # what a flight waits for before it starts (the operator view)
+        self._go = False
+        self._truth: Any = None  # the probe's ground truth while a probe is shown (never in state())
 
     def show(self, page: dict[str, Any], accept: dict[str, Callable[[Any], Any]] | None = None) -> int:
         """Put ``page`` on show (a new ``seq``); answers of an earlier page are refused from now on."""
@@ -267,7 +272,22 @@ class SessionHub:
         """What the page should draw now."""
         with self._cv:
             return {"seq": self._seq, "page": self._page, "status": self.status, "paused": self.paused,
-                    "flight_running": self.flight_running, "accept": sorted(self._accept)}
+                    "flight_running": self.flight_running, "accept": sorted(self._accept),
+                    "waiting": self.waiting, "info": dict(self.info)}
+
+    def probe_truth(self) -> Any:
+        """The ground truth of the probe on show (:class:`~aerohaptix.study.probe.ProbeTruth`), else None.
+
+        For an in-process simulated participant (``study run --dry-run``); the
+        pages never see it.
+        """
+        with self._cv:
+            return self._truth if self._page.get("kind") == "probe" else None
+
+    def set_probe_truth(self, truth: Any) -> None:
+        """Keep the truth of the probe about to be shown (see :meth:`probe_truth`)."""
+        with self._cv:
+            self._truth = truth
 
     def submit(self, seq: Any, kind: Any, data: Any) -> dict[str, Any]:
         """An answer from the page: ``{"ok": true}`` or ``{"ok": false, "error": ...}`` (never raises)."""
@@ -282,7 +302,12 @@ class SessionHub:
             try:
                 value = check(data)
             except ValueError as exc:
-                return {"ok": False, "error": str(exc)}
+                reply: dict[str, Any] = {"ok": False, "error": str(exc)}
+                fields = getattr(exc, "fields", None)  # a form's unanswered items, for the page to highlight
+                if fields:
+                    reply["fields"] = list(fields)
+                    reply["message"] = getattr(exc, "message", str(exc))
+                return reply
             self._answer = (kind, value)
             self._cv.notify_all()
             return {"ok": True}
@@ -296,6 +321,10 @@ class SessionHub:
                 self.paused = True
             elif action == "resume":
                 self.paused = False
+            elif action == "go":  # start a flight that waits for the operator view without it
+                if self.waiting is None:
+                    return {"ok": False, "error": "go: no flight is waiting to start"}
+                self._go = True
             elif self.flight_running:
                 self.stop_request = action
                 self.paused = False
@@ -338,6 +367,28 @@ class SessionHub:
                 self._cv.wait(0.2)
             if self.stop_request:
                 raise FlightStopped(self.stop_request)
+
+    def wait_start(self, ready: Callable[[], bool], what: str) -> bool:
+        """Block until ``ready()`` or the experimenter's ``go``; ``True`` if ``ready()`` (repeat/abort raise).
+
+        A flight calls it before its first frame (e.g. until the operator view's
+        browser is connected); the pages show that it waits for ``what``.
+        """
+        with self._cv:
+            self.waiting, self._go = what, False
+            try:
+                while True:
+                    if self.stop_request:
+                        raise FlightStopped(self.stop_request)
+                    if self.closed:
+                        raise SessionAborted("the session page server closed")
+                    if ready():
+                        return True
+                    if self._go:
+                        return False
+                    self._cv.wait(0.05)
+            finally:
+                self.waiting, self._go = None, False
 
     def flight(self, running: bool) -> None:
         """Mark a flight as running (controls then stop it) or over (controls wait for the next page)."""
@@ -408,6 +459,10 @@ class FlightControl:
         """Call every frame: blocks while paused, raises :class:`FlightStopped` on repeat / abort."""
         self._hub.wait_unpaused(on_pause)
 
+    def wait_start(self, ready: Callable[[], bool], what: str) -> bool:
+        """Before the first frame: wait for ``ready()`` or the experimenter's go (:meth:`SessionHub.wait_start`)."""
+        return self._hub.wait_start(ready, what)
+
     def probe(self, truth: Any) -> dict[str, Any]:
         """The flight is frozen: ask the probe (blocks), journal it; returns the score."""
         self.probed = True
@@ -463,9 +518,12 @@ def _probe_validator(truth: Any) -> Callable[[Any], Any]:
 
 
 def _form_validator(label: str, condition: str, plan: StudyPlan) -> Callable[[Any], Any]:
-    from aerohaptix.study.forms import form_rows
+    from aerohaptix.study.forms import FormIncomplete, form_problems, form_rows
 
     def check(data: Any) -> list[dict[str, Any]]:
+        missing = form_problems(data)
+        if missing:  # every unanswered item at once, for the page to highlight
+            raise FormIncomplete(missing)
         rows = form_rows(data, label, condition, conditions=plan.conditions, directions=plan.directions)
         return [{"item": r.item, "value": int(r.value)} for r in rows.itertuples()]
 
@@ -488,10 +546,13 @@ def run_session(
     instructions: str = _INSTRUCTIONS,
     plan_source: str = "plan",
     on_event: Callable[..., Any] | None = None,
+    device: str | None = None,
 ) -> SessionResult:
     """Run (or with ``resume`` continue) one participant's session; returns when done or raises on abort.
 
     ``practice_s`` overrides the plan's practice time (recorded in the journal).
+    ``device``: the input device named on the ready pages (e.g. ``"simulated operator"``);
+    default the plan's per condition.
     ``on_event(name, **details)``: told ``form_submitted`` once a form is on disk
     (an LSL marker outlet's ``push``).  :class:`SessionAborted` is raised after the
     abort is journalled.
@@ -586,7 +647,7 @@ def run_session(
         direction = s.direction if is_trial else plan.directions[0]
         title = (f"{s.condition}: practice ({practice:g} s of free flight)" if not is_trial
                  else f"{s.condition}: trial {s.position} of block {s.block} ({direction})")
-        kind, _ = ask({"kind": "ready", "title": title, "condition": s.condition, "device": s.device,
+        kind, _ = ask({"kind": "ready", "title": title, "condition": s.condition, "device": device or s.device,
                        "direction": direction, "practice": not is_trial}, {"start": _accept_any}, it)
         if kind == "control":
             continue
@@ -599,14 +660,20 @@ def run_session(
         hub.show({"kind": "flight", "title": title, "condition": s.condition, "direction": direction,
                   "practice": not is_trial, "item": it.id, "progress": [len(state.done), total]})
 
-        def on_probe(truth: Any, it: Item = it, attempt: int = attempt, title: str = title) -> dict[str, Any]:
-            from aerohaptix.study.probe import SECTORS
+        def on_probe(truth: Any, it: Item = it, attempt: int = attempt, title: str = title,
+                     direction: str = direction) -> dict[str, Any]:
+            from aerohaptix.study.probe import SECTORS, orientation
 
+            hub.set_probe_truth(truth)
             hub.show({"kind": "probe", "title": title, "sectors": list(SECTORS), "item": it.id,
                       "question": "Where around the drone are there obstacles? Mark every sector you believe "
-                                  "has one (none is a valid answer).", "progress": [len(state.done), total]},
+                                  "has one (none is a valid answer).", "progress": [len(state.done), total],
+                      "direction": direction, "orientation": orientation(direction)},
                      {"probe": _probe_validator(truth)})
-            _, value = hub.wait()
+            try:
+                _, value = hub.wait()
+            finally:
+                hub.set_probe_truth(None)
             journal.append({"type": "probe", "item": it.id, "attempt": attempt, "truth": truth.to_dict(), **value})
             hub.show({"kind": "flight", "title": title, "item": it.id, "progress": [len(state.done), total]})
             return value["score"]

@@ -149,6 +149,8 @@ class FlightView:
         self._flash_until = -math.inf
         self._last_events = 0
         self._last: ViewFrame | None = None
+        self._hidden: dict[int, tuple[Any, bool]] | None = None  # while blank: handle -> visibility to restore
+        self.summary = None  # the end-of-flight summary (markdown) while one is shown
         self.camera_choice.on_update(lambda _e: self._redraw_camera())
         server.on_client_connect(lambda client: self._place_camera(client, self._last))
 
@@ -197,7 +199,55 @@ class FlightView:
         with self._lock:
             self._show(f)
 
+    # ------------------------------------------------------------------ blank (the SA probe)
+
+    @property
+    def blanked(self) -> bool:
+        """True while :meth:`blank` hides the scene."""
+        return self._hidden is not None
+
+    def _scene_nodes(self) -> list[Any]:
+        nodes = [*self.scene_handles.values(), self.drone, self.hud_frame, self.trail, self.arrows]
+        return [h for h in nodes if h is not None]
+
+    def blank(self, message: str = "Paused: answer on the session page.") -> None:
+        """Hide everything of the scene (walls, obstacles, drone, vest, HUD values) until :meth:`unblank`.
+
+        The situational-awareness probe must be blind: a participant who glances at
+        the operator view sees an empty page and ``message``, not the frozen scene.
+        Frames that arrive meanwhile are kept, not drawn.
+        """
+        with self._lock:
+            if self._hidden is not None:
+                return
+            self._hidden = {id(h): (h, bool(h.visible)) for h in self._scene_nodes()}
+            with self.server.atomic():
+                for h, _ in self._hidden.values():
+                    h.visible = False
+                self.hud.content = message
+
+    def unblank(self) -> None:
+        """Show the scene again as it was, with the newest frame."""
+        with self._lock:
+            hidden, self._hidden = self._hidden, None
+            if hidden is None:
+                return
+            with self.server.atomic():
+                for h, was in hidden.values():
+                    h.visible = was
+            if self._last is not None:
+                self._show(self._last)
+
+    def finish(self, summary: str) -> None:
+        """The flight is over: keep its last picture and show ``summary`` (markdown) in place of the HUD line."""
+        with self._lock:
+            self.summary = summary
+            self.hud.content = summary
+
     def _show(self, f: ViewFrame) -> None:
+        if self._hidden is not None:  # blank: nothing is drawn, the frame is kept for unblank
+            self._last = f
+            return
         server = self.server
         now = time.monotonic()
         first = self._last is None
@@ -220,7 +270,8 @@ class FlightView:
                     self.vest.set_levels(lv)
             if self.arrows is not None:
                 self._draw_arrows(f)
-            self.hud.content = hud_text(f, length)
+            if self.summary is None:  # the end-of-flight summary stays once shown
+                self.hud.content = hud_text(f, length)
         for client in server.get_clients().values():
             self._place_camera(client, f)
         self._last = f
@@ -338,6 +389,26 @@ class LiveView:
             except Exception as exc:  # a drawing error must not stop the view (or the loop)
                 self.last_error = exc
             self.draw_cpu_seconds += time.thread_time() - c0
+
+    @property
+    def connected(self) -> bool:
+        """True while at least one browser shows the page (a flight waits for it before it starts)."""
+        return bool(self.server.get_clients())
+
+    def finish(self, summary: str) -> None:
+        """End of the flight: draw the newest frame, keep it, show ``summary``; see :meth:`FlightView.finish`."""
+        snap, self._slot = self._slot, None
+        if snap is not None:
+            self.view.show(ViewFrame.from_snapshot(snap))
+        self.view.finish(summary)
+
+    def blank(self, message: str = "Paused: answer on the session page.") -> None:
+        """Hide the scene (the probe); see :meth:`FlightView.blank`."""
+        self.view.blank(message)
+
+    def unblank(self) -> None:
+        """Show the scene again after :meth:`blank`."""
+        self.view.unblank()
 
     def close(self) -> None:
         """Stop drawing and the server."""
