@@ -269,8 +269,8 @@ def test_too_few_participants():
     inter = res.effect("condition * direction")  # 4 df, 3 residual df: Mauchly undefined
     assert np.isnan(inter.sphericity_p) and inter.corrected
     assert not np.isnan(res.effect("condition").sphericity_p)
-    with pytest.raises(StatsError, match="at least 3 participants"):
-        rm_anova(_data(n=2), "y")
+    with pytest.raises(StatsError, match="fewer than 2 participants"):
+        rm_anova(_data(n=2).query("participant == 1"), "y")
 
 
 def _no_error_variance(exact: bool) -> pd.DataFrame:
@@ -314,3 +314,28 @@ def test_analyze_prints_undefined_not_inf(tmp_path) -> None:
     assert "condition: F(2,8) undefined (no variance)" in res.output
     summary = (tmp_path / "a" / "summary.md").read_text()
     assert "inf" not in summary and "undefined" in summary
+
+
+def test_the_contrast_anova_matches_pingouin_and_runs_with_two_participants() -> None:
+    """The fallback for few participants gives pingouin's F, p and GG epsilon where pingouin runs (n = 6)."""
+    import pingouin as pg
+
+    from aerohaptix.study.stats import _contrast_anova
+
+    d = _data(n=6, seed=2, inter=0.8)
+    ref = pg.rm_anova(d, dv="y", within=["condition", "direction"], subject="participant", detailed=True)
+    mine = _contrast_anova(d, "y", ("condition", "direction"), "participant").set_index("Source")
+    for _, r in ref.iterrows():
+        m = mine.loc[r["Source"]]
+        assert m["F"] == pytest.approx(r["F"], rel=1e-9) and m["p_unc"] == pytest.approx(r["p_unc"], rel=1e-9)
+        assert m["SS"] == pytest.approx(r["SS"], rel=1e-9)
+        if np.isfinite(r["eps"]):
+            assert m["eps"] == pytest.approx(r["eps"], rel=1e-9)
+    one = pg.rm_anova(d[d["direction"] == "right"], dv="y", within="condition", subject="participant", detailed=True)
+    m1 = _contrast_anova(d[d["direction"] == "right"], "y", ("condition",), "participant").iloc[0]
+    assert m1["F"] == pytest.approx(one["F"].iloc[0], rel=1e-9) and m1["eps"] == pytest.approx(one["eps"].iloc[0])
+    # two participants: pingouin fails; the ANOVA is still defined (error df 2, 2, 4), GG since Mauchly cannot run
+    res = rm_anova(_data(n=2, seed=3), "y")
+    cond = res.effect("condition")
+    assert res.n == 2 and (cond.df1, cond.df2) == (2.0, 2.0) and np.isfinite(cond.F) and cond.corrected
+    assert cond.eps == pytest.approx(0.5)  # rank-one covariance: the lower bound 1 / df1

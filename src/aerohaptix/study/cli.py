@@ -410,7 +410,7 @@ def run(
     preset: Annotated[str, preset_option()] = "paper",
     practice_s: Annotated[float | None, typer.Option(help="Practice time per condition (default: the plan's, 300 s).")] = None,
     max_time: Annotated[float, typer.Option(help="Give up a trial after this many seconds.")] = 120.0,
-    fast: Annotated[bool, typer.Option("--fast", help="Do not pace flights to the wall clock (sim world, simulated input).")] = False,
+    fast: Annotated[bool | None, typer.Option("--fast/--paced", help="--fast: do not pace flights to the wall clock (sim world, simulated input); default paced, except --dry-run.")] = None,
     quick: Annotated[bool, typer.Option("--quick", help="Short tunnels (15 m, 5 obstacles), as `simulate --quick`.")] = False,
     operator_seed: Annotated[int, operator_seed_option("--input simulated: seed of the simulated operator (participant N: seed + N - 1).")] = 0,
     host: Annotated[str, typer.Option(help="Address of the session page (loopback unless --allow-remote).")] = "127.0.0.1",
@@ -450,6 +450,8 @@ def run(
         if not 0.0 <= probe_error_rate <= 1.0:
             raise _bad(f"--probe-error-rate: expected a probability 0..1, got {probe_error_rate!r}")
         input_ = "simulated"
+    if fast is None:  # a dry run pilots the protocol as fast as the machine flies; --paced for the real timing
+        fast = dry_run and world == "sim"
     if fast and (world != "sim" or input_ != "simulated"):
         raise _bad("--fast: only the sim world with --input simulated can fly unpaced")
     if practice_s is not None and not practice_s >= 0:

@@ -263,8 +263,8 @@ def rm_anova(
         if d[w].nunique() < 2:
             raise StatsError(f"column {w!r}: expected at least 2 levels, got {d[w].nunique()}")
     d = d.astype({w: str for w in within})
-    if d[subject].nunique() < 3:
-        raise StatsError(f"column {dv!r}: a repeated-measures ANOVA needs at least 3 participants with every cell, "
+    if d[subject].nunique() < 2:
+        raise StatsError(f"column {dv!r}: a repeated-measures ANOVA needs at least 2 participants with every cell, "
                          f"got {d[subject].nunique()}")
     vals = pd.to_numeric(d[dv], errors="coerce").to_numpy(dtype=float)
     if not np.isfinite(vals).all():
@@ -285,9 +285,11 @@ def rm_anova(
             else:
                 aov = pg.rm_anova(d, dv=dv, within=list(within), subject=subject, detailed=True, correction=True)
                 dfcol = ("ddof1", "ddof2")
-    except (np.linalg.LinAlgError, ZeroDivisionError, ValueError) as exc:
-        notes = (*notes, f"pingouin could not compute the ANOVA ({type(exc).__name__}: {exc}); no F reported")
-        return _undefined_anova(dv, within, subject, n, d, correction, tuple(dropped), notes)
+    except (np.linalg.LinAlgError, ZeroDivisionError, ValueError):
+        # pingouin divides by zero in its sphericity terms with few participants (2): the same univariate
+        # F and Greenhouse-Geisser epsilon from orthonormal contrasts (Mauchly untestable, so GG under auto)
+        aov = _contrast_anova(d, dv, within, subject)
+        dfcol = ("ddof1", "ddof2")
     effects = []
     tol = 1e-10 * float(((vals - vals.mean()) ** 2).sum())  # sums of squares below this are rounding residue
     for _, r in aov.iterrows():
@@ -323,6 +325,49 @@ def rm_anova(
             notes = (*notes, f"{source}: no error variance, so F is undefined; the other effects are reported")
         effects.append(Effect(source, df1, df2, f, p_unc, eps, p_gg, w_s, p_s, np2, corrected))
     return AnovaResult(dv, within, subject, n, tuple(effects), correction, tuple(dropped), notes)
+
+
+def _contrast_anova(d: pd.DataFrame, dv: str, within: tuple[str, ...], subject: str) -> pd.DataFrame:
+    """The RM-ANOVA table (pingouin's columns) from orthonormal contrasts of the per-participant cell means."""
+    from scipy import stats as st
+
+    levels = [sorted(pd.unique(d[w]), key=str) for w in within]
+    wide = d.groupby([subject, *within], sort=True)[dv].mean().unstack(list(within))
+    wide = wide.reindex(columns=pd.MultiIndex.from_product(levels) if len(within) > 1 else levels[0])
+    y = wide.to_numpy(dtype=float)  # (n, cells), cells in row-major order of the factors
+    n = y.shape[0]
+
+    def contrasts(k: int) -> np.ndarray:  # (k, k-1), orthonormal, orthogonal to the constant
+        q, _ = np.linalg.qr(np.column_stack([np.ones(k), np.eye(k)[:, : k - 1]]))
+        return q[:, 1:]
+
+    def mean_of(k: int) -> np.ndarray:
+        return np.full((k, 1), 1.0 / math.sqrt(k))
+
+    ks = [len(lv) for lv in levels]
+    if len(within) == 1:
+        effects = [(within[0], contrasts(ks[0]))]
+    else:
+        ca, cb = contrasts(ks[0]), contrasts(ks[1])
+        effects = [(within[0], np.kron(ca, mean_of(ks[1]))), (within[1], np.kron(mean_of(ks[0]), cb)),
+                   (f"{within[0]} * {within[1]}", np.kron(ca, cb))]
+    rows = []
+    for source, m in effects:
+        z = y @ m
+        df1 = m.shape[1]
+        df2 = df1 * (n - 1)
+        zbar = z.mean(axis=0)
+        ss_eff = float(n * zbar @ zbar)
+        ss_err = float(((z - zbar) ** 2).sum())
+        f = (ss_eff / df1) / (ss_err / df2) if ss_err > 0 else math.inf
+        cov = np.atleast_2d(np.cov(z, rowvar=False, ddof=1))
+        tr, tr2 = float(np.trace(cov)), float(np.trace(cov @ cov))
+        eps = 1.0 if df1 == 1 else (tr * tr / (df1 * tr2) if tr2 > 0 else math.nan)
+        p = float(st.f.sf(f, df1, df2)) if np.isfinite(f) else math.nan
+        p_gg = float(st.f.sf(f, df1 * eps, df2 * eps)) if np.isfinite(f) and np.isfinite(eps) else p
+        rows.append({"Source": source, "SS": ss_eff, "ddof1": df1, "ddof2": df2, "F": f, "p_unc": p,
+                     "p_GG_corr": p_gg, "eps": eps, "W_spher": math.nan, "p_spher": math.nan})
+    return pd.DataFrame(rows)
 
 
 def _variance_notes(d: pd.DataFrame, dv: str, within: tuple[str, ...]) -> tuple[str, ...]:

@@ -392,8 +392,19 @@ class LiveView:
 
     @property
     def connected(self) -> bool:
-        """True while at least one browser shows the page (a flight waits for it before it starts)."""
-        return bool(self.server.get_clients())
+        """True once a browser shows the page: its 3-D view is up and has reported its camera.
+
+        A flight waits for this before it starts.  A client's websocket opens well
+        before its canvas draws (a software renderer compiles its shaders first), so
+        the camera report, not the connection, is the sign.
+        """
+        for client in self.server.get_clients().values():
+            try:
+                if client.camera.update_timestamp:
+                    return True
+            except AssertionError:  # viser: no camera message from this client yet
+                pass
+        return False
 
     def finish(self, summary: str) -> None:
         """End of the flight: draw the newest frame, keep it, show ``summary``; see :meth:`FlightView.finish`."""
