@@ -244,6 +244,12 @@ def test_abort_asks_first_and_the_done_page_counts_right(chromium: DevTools) -> 
         _show(chromium, server, hub, {"kind": "ready", "title": "t", "device": "simulated operator",
                                       "progress": [3, 16]}, {"start": lambda d: d}, "?experimenter=1")
         assert chromium.js("document.getElementById('device').textContent") == "Device: simulated operator"
+        assert chromium.js("document.getElementById('view-link')") is None  # no view in this session: it says so
+        hub.info["view_url"] = "http://127.0.0.1:8080/"
+        _show(chromium, server, hub, {"kind": "flight", "title": "t", "progress": [3, 16]}, None, "?experimenter=1")
+        assert chromium.js("document.getElementById('view-link').href") == "http://127.0.0.1:8080/"
+        _show(chromium, server, hub, {"kind": "ready", "title": "t", "device": "simulated operator",
+                                      "progress": [3, 16]}, {"start": lambda d: d}, "?experimenter=1")
         assert chromium.wait_for("document.getElementById('progress').textContent") == "item 4 of 16"
         _click_selector(chromium, "#ctl-abort")
         assert chromium.wait_for("document.getElementById('abort-confirm').classList.contains('on')")
@@ -257,5 +263,11 @@ def test_abort_asks_first_and_the_done_page_counts_right(chromium: DevTools) -> 
         while hub._controls != ["abort"] and time.monotonic() < deadline:
             time.sleep(0.02)
         assert hub._controls == ["abort"]
+        # the experimenter's bar says when the probe is on (the participant's page is blank then)
+        assert not chromium.js("document.getElementById('exp-probe').classList.contains('on')")
+        _show(chromium, server, hub, {"kind": "probe", "title": "t", "question": "q", "direction": "forward"},
+              {"probe": lambda d: d}, "?experimenter=1")
+        assert chromium.js("document.getElementById('exp-probe').classList.contains('on')")
+        assert "PROBE ON" in chromium.js("document.body.innerText")
         _show(chromium, server, hub, {"kind": "done", "text": "ok", "progress": [16, 16]}, None, "?experimenter=1")
         assert chromium.wait_for("document.getElementById('progress').textContent") == "all 16 items done"

@@ -436,3 +436,44 @@ def test_trial_time_leaves_out_the_probe_and_the_pause(tmp_path: Path) -> None:
     assert m["mean_speed_mps"] == pytest.approx(m["distance_m"] / m["duration_s"])
     log = pd.read_parquet(out.log_path)
     assert float(log["t"].diff().max()) < 0.1  # no jump in the log's time at the probe or the pause
+
+
+def test_the_operator_view_shows_nothing_of_the_scene_during_the_probe(tmp_path: Path) -> None:
+    """The view's scene state at the probe of a real flight: every scene node hidden, the HUD says paused; after it
+    the scene is back, and the flight ends with the summary kept up."""
+    pytest.importorskip("viser")
+    from aerohaptix.study.session import FlightControl, FlightRequest
+    from aerohaptix.view import LiveView
+
+    made: list = []
+
+    def make_view(scene, lay):
+        made.append(LiveView(scene, lay, port=0))
+        return made[-1]
+
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=False, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 5, "along_range": (4.0, 12.0)}, max_time=30, view=make_view,
+                        wait_for_view=False)
+    seen: dict = {}
+
+    def on_probe(truth):
+        v = made[-1].view
+        seen.update(blanked=v.blanked, nodes=[h.visible for h in v._scene_nodes()], hud=v.hud.content,
+                    n=len(v._scene_nodes()))
+        v.show(v.last)  # a frame drawn meanwhile (the draw thread) must not bring the scene back
+        seen["after_show"] = [h.visible for h in v._scene_nodes()]
+        return {}
+
+    hub = SessionHub()
+    hub.flight(True)
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 20.0, None, tmp_path / "t.parquet")
+    try:
+        flight(req, FlightControl(hub, on_probe))
+        v = made[-1].view
+        assert seen["blanked"] and seen["n"] >= 8 and not any(seen["nodes"]) and not any(seen["after_show"])
+        assert seen["hud"].startswith("Paused") and "along" not in seen["hud"]
+        assert not v.blanked and v.drone.visible is False  # first person: the drone itself stays hidden
+        assert all(h.visible for h in v.scene_handles.values()) and v.hud_frame.visible
+        assert v.hud.content.startswith("**Flight over**") and "replay" in v.hud.content
+    finally:
+        flight.close()
