@@ -77,8 +77,9 @@ _INSTRUCTIONS = (
     "Thank you for taking part. You will fly a drone through tunnels with obstacles, under three feedback "
     "conditions. Each condition starts with a practice flight; then you fly three tunnels (forward, right, "
     "upward) and fill in a short questionnaire. Fly to the end of each tunnel while avoiding the obstacles. "
-    "At some point during each flight the simulation pauses and the screen goes blank: mark where around the "
-    "drone you believe there are obstacles, then the flight continues."
+    "At some point during each flight the simulation pauses and the screens go blank (the camera view too): mark "
+    "where around the drone you believe there are obstacles, then the flight continues. The directions are the "
+    "drone's own: front is where the camera looks; the page tells you where the tunnel goes in each tunnel."
 )
 
 
