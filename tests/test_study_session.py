@@ -477,3 +477,28 @@ def test_the_operator_view_shows_nothing_of_the_scene_during_the_probe(tmp_path:
         assert v.hud.content.startswith("**Flight over**") and "replay" in v.hud.content
     finally:
         flight.close()
+
+
+def test_a_flight_waits_for_the_view_until_ready_or_go() -> None:
+    """wait_start: True once ready; False on the experimenter's go; abort raises; go with nothing waiting is refused."""
+    import threading
+
+    from aerohaptix.study.session import FlightStopped
+
+    hub = SessionHub()
+    assert not hub.control("go")["ok"]
+    hub.flight(True)
+    flag = threading.Event()
+    threading.Timer(0.2, flag.set).start()
+    assert hub.wait_start(flag.is_set, "the operator view") is True and hub.waiting is None
+    got: list = []
+    th = threading.Thread(target=lambda: got.append(hub.wait_start(lambda: False, "the operator view")))
+    th.start()
+    while hub.state()["waiting"] != "the operator view":
+        time.sleep(0.01)
+    assert hub.control("go")["ok"]
+    th.join(5)
+    assert got == [False]
+    threading.Timer(0.2, lambda: hub.control("abort")).start()
+    with pytest.raises(FlightStopped):
+        hub.wait_start(lambda: False, "the operator view")
