@@ -502,3 +502,32 @@ def test_a_flight_waits_for_the_view_until_ready_or_go() -> None:
     threading.Timer(0.2, lambda: hub.control("abort")).start()
     with pytest.raises(FlightStopped):
         hub.wait_start(lambda: False, "the operator view")
+
+
+def test_the_session_server_serves_a_flights_replay(tmp_path: Path) -> None:
+    """The end-of-flight link: /replay/<participant>/<log> is the log's static replay page; nothing else is served."""
+    import urllib.error
+    import urllib.request
+
+    pytest.importorskip("viser")
+    from aerohaptix.study.server import SessionServer
+    from aerohaptix.study.session import FlightControl, FlightRequest
+
+    (tmp_path / "P01").mkdir()
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=False, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 3, "along_range": (4.0, 12.0)}, max_time=5)
+    hub = SessionHub()
+    hub.flight(True)
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 20.0, None,
+                        tmp_path / "P01" / "trial-01-a1.parquet")
+    flight(req, FlightControl(hub, lambda truth: {}))
+    with SessionServer(hub, "127.0.0.1", 0) as server:
+        server.study_dir = tmp_path
+        with urllib.request.urlopen(server.url + "replay/P01/trial-01-a1.parquet", timeout=120) as r:
+            page = r.read()
+            assert r.headers["Content-Type"].startswith("text/html") and len(page) > 100_000
+        assert (tmp_path / "P01" / "trial-01-a1.parquet.replay.html").read_bytes() == page  # kept beside the log
+        for bad in ("replay/P01/..%2Fplan.parquet", "replay/P01/nope.parquet", "replay/../etc/passwd"):
+            with pytest.raises(urllib.error.HTTPError) as exc:
+                urllib.request.urlopen(server.url + bad, timeout=10)
+            assert exc.value.code == 404
