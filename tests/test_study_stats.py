@@ -314,6 +314,16 @@ def test_analyze_prints_undefined_not_inf(tmp_path) -> None:
     assert "condition: F(2,8) undefined (no variance)" in res.output
     summary = (tmp_path / "a" / "summary.md").read_text()
     assert "inf" not in summary and "undefined" in summary
+    import json
+
+    res = CliRunner().invoke(app, ["study", "analyze", str(tmp_path / "trials.csv"), "--metrics", "collision_events",
+                                   "--json"])
+    def no_nan(const: str):
+        raise AssertionError(f"{const} in the JSON output")
+
+    effects = json.loads(res.output, parse_constant=no_nan)["metrics"]["collision_events"]["effects"]
+    cond = next(e for e in effects if e["source"] == "condition")
+    assert cond["F"] is None and cond["p_unc"] is None
 
 
 def test_the_contrast_anova_matches_pingouin_and_runs_with_two_participants() -> None:

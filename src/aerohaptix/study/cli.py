@@ -49,6 +49,13 @@ def _short(level: str) -> str:
     return {"forward": "FWD", "right": "R", "upward": "UP"}.get(level, level)
 
 
+def _nulls(record: dict) -> dict:
+    """``record`` with every non-finite float (an undefined F, p or t) as None."""
+    import math
+
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+
+
 def _split(value: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in value.split(",") if x.strip())
 
@@ -387,8 +394,9 @@ def analyze(
 
         print_json({
             "trials": str(trials_file),
-            "metrics": {m: {"n": an.anova.n, "effects": [asdict(e) for e in an.anova.effects],
-                            "posthoc": an.posthoc.to_dict(orient="records"), "text": an.text()}
+            # an undefined F or p is null, not NaN (which is not JSON)
+            "metrics": {m: {"n": an.anova.n, "effects": [_nulls(asdict(e)) for e in an.anova.effects],
+                            "posthoc": [_nulls(r) for r in an.posthoc.to_dict(orient="records")], "text": an.text()}
                         for m, an in analyses.items()},
             "written": {k: str(v) for k, v in written.items()} if out is not None else {},
         })
