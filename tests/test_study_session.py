@@ -386,11 +386,14 @@ def test_every_flight_of_a_session_shows_the_operator_view(tmp_path: Path) -> No
     try:
         flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), vest=vest, realtime=False,
                             tunnel_length=15.0, scene_config={"n_obstacles": 5, "along_range": (4.0, 12.0)},
-                            max_time=30, view=make_view)
+                            max_time=30, view=make_view, wait_for_view=False)
         hub = SessionHub()
         t, _ = drive_in_thread(hub)
         run_session(plan, "P01", tmp_path, flight, hub, practice_s=0.5)
         t.join(10)
+        assert sum(not v._stop.is_set() for _, v in made) == 1  # the last one is kept up with its summary
+        assert made[-1][1].view.summary.startswith("**Flight over**")
+        flight.close()
     finally:
         vest.close()
     flights = [r for r in read_journal(tmp_path / "P01" / "journal.jsonl") if r.get("type") in ("trial", "practice")]
@@ -398,3 +401,133 @@ def test_every_flight_of_a_session_shows_the_operator_view(tmp_path: Path) -> No
     assert len({id(s) for s, _ in made}) == len(made)  # each flight its own scene
     assert all(v.observed > 0 for _, v in made)
     assert all(v._stop.is_set() for _, v in made)  # closed after its flight
+
+
+def test_trial_time_leaves_out_the_probe_and_the_pause(tmp_path: Path) -> None:
+    """A paced flight held 1.5 s for the probe and 1 s for a pause: duration_s is the flight's, frames / 50 Hz."""
+    import threading
+
+    from aerohaptix.study.session import FlightControl, FlightRequest
+
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=True, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 3, "along_range": (6.0, 12.0)}, max_time=20)
+    hub = SessionHub()
+
+    def on_probe(truth):
+        time.sleep(1.5)  # the participant thinks
+        return {}
+
+    def pauser():  # the experimenter's pause, mid-flight after the probe, from another thread
+        while hub.status.get("along", 0) < 7:
+            time.sleep(0.01)
+        hub.control("pause")
+        time.sleep(1.0)
+        hub.control("resume")
+
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 4.0, None, tmp_path / "t.parquet")
+    threading.Thread(target=pauser, daemon=True).start()
+    hub.flight(True)
+    out = flight(req, FlightControl(hub, on_probe))
+    m = out.metrics
+    assert out.status == "completed"
+    assert out.probe_s == pytest.approx(1.5, abs=0.3) and out.pause_s == pytest.approx(1.0, abs=0.3)
+    assert out.seconds > m["duration_s"] + 2.0  # the wall time holds both
+    assert m["duration_s"] == pytest.approx((m["frames"] - 1) / 50.0, abs=0.1)
+    assert m["mean_speed_mps"] == pytest.approx(m["distance_m"] / m["duration_s"])
+    log = pd.read_parquet(out.log_path)
+    assert float(log["t"].diff().max()) < 0.1  # no jump in the log's time at the probe or the pause
+
+
+def test_the_operator_view_shows_nothing_of_the_scene_during_the_probe(tmp_path: Path) -> None:
+    """The view's scene state at the probe of a real flight: every scene node hidden, the HUD says paused; after it
+    the scene is back, and the flight ends with the summary kept up."""
+    pytest.importorskip("viser")
+    from aerohaptix.study.session import FlightControl, FlightRequest
+    from aerohaptix.view import LiveView
+
+    made: list = []
+
+    def make_view(scene, lay):
+        made.append(LiveView(scene, lay, port=0))
+        return made[-1]
+
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=False, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 5, "along_range": (4.0, 12.0)}, max_time=30, view=make_view,
+                        wait_for_view=False)
+    seen: dict = {}
+
+    def on_probe(truth):
+        v = made[-1].view
+        seen.update(blanked=v.blanked, nodes=[h.visible for h in v._scene_nodes()], hud=v.hud.content,
+                    n=len(v._scene_nodes()))
+        v.show(v.last)  # a frame drawn meanwhile (the draw thread) must not bring the scene back
+        seen["after_show"] = [h.visible for h in v._scene_nodes()]
+        return {}
+
+    hub = SessionHub()
+    hub.flight(True)
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 20.0, None, tmp_path / "t.parquet")
+    try:
+        flight(req, FlightControl(hub, on_probe))
+        v = made[-1].view
+        assert seen["blanked"] and seen["n"] >= 8 and not any(seen["nodes"]) and not any(seen["after_show"])
+        assert seen["hud"].startswith("Paused") and "along" not in seen["hud"]
+        assert not v.blanked and v.drone.visible is False  # first person: the drone itself stays hidden
+        assert all(h.visible for h in v.scene_handles.values()) and v.hud_frame.visible
+        assert v.hud.content.startswith("**Flight over**") and "replay" in v.hud.content
+    finally:
+        flight.close()
+
+
+def test_a_flight_waits_for_the_view_until_ready_or_go() -> None:
+    """wait_start: True once ready; False on the experimenter's go; abort raises; go with nothing waiting is refused."""
+    import threading
+
+    from aerohaptix.study.session import FlightStopped
+
+    hub = SessionHub()
+    assert not hub.control("go")["ok"]
+    hub.flight(True)
+    flag = threading.Event()
+    threading.Timer(0.2, flag.set).start()
+    assert hub.wait_start(flag.is_set, "the operator view") is True and hub.waiting is None
+    got: list = []
+    th = threading.Thread(target=lambda: got.append(hub.wait_start(lambda: False, "the operator view")))
+    th.start()
+    while hub.state()["waiting"] != "the operator view":
+        time.sleep(0.01)
+    assert hub.control("go")["ok"]
+    th.join(5)
+    assert got == [False]
+    threading.Timer(0.2, lambda: hub.control("abort")).start()
+    with pytest.raises(FlightStopped):
+        hub.wait_start(lambda: False, "the operator view")
+
+
+def test_the_session_server_serves_a_flights_replay(tmp_path: Path) -> None:
+    """The end-of-flight link: /replay/<participant>/<log> is the log's static replay page; nothing else is served."""
+    import urllib.error
+    import urllib.request
+
+    pytest.importorskip("viser")
+    from aerohaptix.study.server import SessionServer
+    from aerohaptix.study.session import FlightControl, FlightRequest
+
+    (tmp_path / "P01").mkdir()
+    flight = LiveFlight(lambda w, s, r: simulated_input(w, s, 1, r.condition), realtime=False, tunnel_length=15.0,
+                        scene_config={"n_obstacles": 3, "along_range": (4.0, 12.0)}, max_time=5)
+    hub = SessionHub()
+    hub.flight(True)
+    req = FlightRequest("trial", "trial-01", 1, "NA", "forward", 5, "gamepad", 20.0, None,
+                        tmp_path / "P01" / "trial-01-a1.parquet")
+    flight(req, FlightControl(hub, lambda truth: {}))
+    with SessionServer(hub, "127.0.0.1", 0) as server:
+        server.study_dir = tmp_path
+        with urllib.request.urlopen(server.url + "replay/P01/trial-01-a1.parquet", timeout=120) as r:
+            page = r.read()
+            assert r.headers["Content-Type"].startswith("text/html") and len(page) > 100_000
+        assert (tmp_path / "P01" / "trial-01-a1.parquet.replay.html").read_bytes() == page  # kept beside the log
+        for bad in ("replay/P01/..%2Fplan.parquet", "replay/P01/nope.parquet", "replay/../etc/passwd"):
+            with pytest.raises(urllib.error.HTTPError) as exc:
+                urllib.request.urlopen(server.url + bad, timeout=10)
+            assert exc.value.code == 404

@@ -39,6 +39,7 @@ __all__ = [
     "analyze_trials",
     "format_df",
     "format_f",
+    "format_number",
     "format_p",
     "friedman",
     "pairwise_main",
@@ -89,6 +90,11 @@ def format_f(df1: float, df2: float, f: float, p: float) -> str:
     if not np.isfinite(f):
         return f"F({format_df(df1)},{format_df(df2)}) undefined (no variance)"
     return f"F({format_df(df1)},{format_df(df2)}) = {f:.3f}, {format_p(p)}"
+
+
+def format_number(x: float, spec: str = ".3f") -> str:
+    """A table cell: ``x`` in ``spec``, or ``undefined`` when it is not a finite number (no F, no p)."""
+    return format(x, spec) if np.isfinite(x) else "undefined"
 
 
 def stars(p: float) -> str:
@@ -260,8 +266,8 @@ def rm_anova(
         if d[w].nunique() < 2:
             raise StatsError(f"column {w!r}: expected at least 2 levels, got {d[w].nunique()}")
     d = d.astype({w: str for w in within})
-    if d[subject].nunique() < 3:
-        raise StatsError(f"column {dv!r}: a repeated-measures ANOVA needs at least 3 participants with every cell, "
+    if d[subject].nunique() < 2:
+        raise StatsError(f"column {dv!r}: a repeated-measures ANOVA needs at least 2 participants with every cell, "
                          f"got {d[subject].nunique()}")
     vals = pd.to_numeric(d[dv], errors="coerce").to_numpy(dtype=float)
     if not np.isfinite(vals).all():
@@ -287,10 +293,13 @@ def rm_anova(
             else:
                 aov = pg.rm_anova(d, dv=dv, within=list(within), subject=subject, detailed=True, correction=True)
                 dfcol = ("ddof1", "ddof2")
-    except (np.linalg.LinAlgError, ZeroDivisionError, ValueError) as exc:
-        notes = (*notes, f"pingouin could not compute the ANOVA ({type(exc).__name__}: {exc}); no F reported")
-        return _undefined_anova(dv, within, subject, n, d, correction, tuple(dropped), notes)
+    except (np.linalg.LinAlgError, ZeroDivisionError, ValueError):
+        # pingouin divides by zero in its sphericity terms with few participants (2): the same univariate
+        # F and Greenhouse-Geisser epsilon from orthonormal contrasts (Mauchly untestable, so GG under auto)
+        aov = _contrast_anova(d, dv, within, subject)
+        dfcol = ("ddof1", "ddof2")
     effects = []
+    tol = 1e-10 * float(((vals - vals.mean()) ** 2).sum())  # sums of squares below this are rounding residue
     for _, r in aov.iterrows():
         if dfcol[1] is None:
             df1 = float(r[dfcol[0]])
@@ -298,6 +307,12 @@ def rm_anova(
         else:
             df1, df2 = float(r[dfcol[0]]), float(r[dfcol[1]])
         f = float(r["F"])
+        # no error variance (F = x/0: pingouin gives inf and p = 0, or a rounding residue gives a huge or
+        # negative F): undefined, no F and no p
+        ss_eff = float(r["SS"]) if "SS" in r and pd.notna(r["SS"]) else math.nan
+        ss_err = ss_eff / f * df2 / df1 if np.isfinite(f) and f > 0 and df1 > 0 else math.nan
+        if not np.isfinite(f) or f < 0 or (np.isfinite(ss_err) and ss_err <= tol):
+            f = math.nan
         k_eps = r.get("eps", np.nan)
         eps = 1.0 if df1 == 1 else float(k_eps) if pd.notna(k_eps) else np.nan
         p_unc = float(r["p_unc"])
@@ -312,10 +327,55 @@ def rm_anova(
         corrected = correction == "gg" or (correction == "auto" and not (p_s >= 0.05))
         np2 = f * df1 / (f * df1 + df2) if np.isfinite(f) else np.nan
         source = str(r["Source"])
-        if not np.isfinite(f):
+        if not np.isfinite(f):  # no correction of an effect that has no F (its epsilon is 0/0 too)
+            p_unc = p_gg = math.nan
+            corrected = False
             notes = (*notes, f"{source}: no error variance, so F is undefined; the other effects are reported")
         effects.append(Effect(source, df1, df2, f, p_unc, eps, p_gg, w_s, p_s, np2, corrected))
     return AnovaResult(dv, within, subject, n, tuple(effects), correction, tuple(dropped), notes)
+
+
+def _contrast_anova(d: pd.DataFrame, dv: str, within: tuple[str, ...], subject: str) -> pd.DataFrame:
+    """The RM-ANOVA table (pingouin's columns) from orthonormal contrasts of the per-participant cell means."""
+    from scipy import stats as st
+
+    levels = [sorted(pd.unique(d[w]), key=str) for w in within]
+    wide = d.groupby([subject, *within], sort=True)[dv].mean().unstack(list(within))
+    wide = wide.reindex(columns=pd.MultiIndex.from_product(levels) if len(within) > 1 else levels[0])
+    y = wide.to_numpy(dtype=float)  # (n, cells), cells in row-major order of the factors
+    n = y.shape[0]
+
+    def contrasts(k: int) -> np.ndarray:  # (k, k-1), orthonormal, orthogonal to the constant
+        q, _ = np.linalg.qr(np.column_stack([np.ones(k), np.eye(k)[:, : k - 1]]))
+        return q[:, 1:]
+
+    def mean_of(k: int) -> np.ndarray:
+        return np.full((k, 1), 1.0 / math.sqrt(k))
+
+    ks = [len(lv) for lv in levels]
+    if len(within) == 1:
+        effects = [(within[0], contrasts(ks[0]))]
+    else:
+        ca, cb = contrasts(ks[0]), contrasts(ks[1])
+        effects = [(within[0], np.kron(ca, mean_of(ks[1]))), (within[1], np.kron(mean_of(ks[0]), cb)),
+                   (f"{within[0]} * {within[1]}", np.kron(ca, cb))]
+    rows = []
+    for source, m in effects:
+        z = y @ m
+        df1 = m.shape[1]
+        df2 = df1 * (n - 1)
+        zbar = z.mean(axis=0)
+        ss_eff = float(n * zbar @ zbar)
+        ss_err = float(((z - zbar) ** 2).sum())
+        f = (ss_eff / df1) / (ss_err / df2) if ss_err > 0 else math.inf
+        cov = np.atleast_2d(np.cov(z, rowvar=False, ddof=1))
+        tr, tr2 = float(np.trace(cov)), float(np.trace(cov @ cov))
+        eps = 1.0 if df1 == 1 else (tr * tr / (df1 * tr2) if tr2 > 0 else math.nan)
+        p = float(st.f.sf(f, df1, df2)) if np.isfinite(f) else math.nan
+        p_gg = float(st.f.sf(f, df1 * eps, df2 * eps)) if np.isfinite(f) and np.isfinite(eps) else p
+        rows.append({"Source": source, "SS": ss_eff, "ddof1": df1, "ddof2": df2, "F": f, "p_unc": p,
+                     "p_GG_corr": p_gg, "eps": eps, "W_spher": math.nan, "p_spher": math.nan})
+    return pd.DataFrame(rows)
 
 
 def _variance_notes(d: pd.DataFrame, dv: str, within: tuple[str, ...]) -> tuple[str, ...]:
