@@ -37,12 +37,13 @@ class DevTools:
     def __init__(self, ws) -> None:
         self._ws = ws
         self._ids = itertools.count(1)
+        self.timeout = 60.0  # s per reply: SwiftShader on a loaded 2-core machine is slow
 
     def call(self, method: str, **params):
         i = next(self._ids)
         self._ws.send(json.dumps({"id": i, "method": method, "params": params}))
         while True:
-            msg = json.loads(self._ws.recv(timeout=15))
+            msg = json.loads(self._ws.recv(timeout=self.timeout))
             if msg.get("id") == i:
                 if "error" in msg:
                     raise RuntimeError(f"{method}: {msg['error']}")

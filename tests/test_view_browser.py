@@ -257,3 +257,63 @@ def test_vest_panel_patterns_reach_every_actuator(tmp_path: Path) -> None:
         panel.stop_all()
         assert not any(virtual.unit(b.chain, b.address).running for b in layout)
     assert seen == set(range(len(layout)))
+
+
+def test_replay_timeline_markers_and_linked_plots(chromium: DevTools, tmp_path: Path) -> None:
+    """The replay page's timeline marks the contacts and probes, its cursor follows the replay."""
+    from aerohaptix.sim.scenefile import save_scene
+    from aerohaptix.view.replay import FlightReplay, load_flight
+
+    scene = generate_scene("forward", seed=2)
+    result = run_trial(scene, "VSC", seed=2, max_time=4.0)
+    log = result.log.copy()
+    # two contact episodes 2 s apart (two collision events) and one probe, written into the log
+    log["collided"] = False
+    log.loc[40:45, "collided"] = True
+    log.loc[40:45, "collision_object"] = 3
+    log.loc[140:142, "collided"] = True
+    log.loc[140:142, "collision_object"] = 3
+    log["probe"] = 0
+    log.loc[100:104, "probe"] = 1
+    result.log = log
+    path = tmp_path / "flight.parquet"
+    result.save_log(path)
+    save_scene(scene, tmp_path / "scene.json")
+    flight = load_flight(path, scene=tmp_path / "scene.json")
+    with FlightReplay(flight, port=0) as page:
+        assert page.timeline.markers.collisions == [40, 140]
+        assert page.timeline.markers.probes == [100]
+        _open(chromium, page.url)
+        svg = "document.querySelector('svg.aerohaptix-timeline')"
+        chromium.wait_for(f"{svg} !== null", 30)
+        titles = chromium.js(f"[...{svg}.querySelectorAll('title')].map(e => e.textContent)")
+        t = flight.t - flight.t[0]
+        assert f"collision at {t[40]:.2f} s" in titles and f"collision at {t[140]:.2f} s" in titles
+        assert f"probe at {t[100]:.2f} s" in titles
+        assert sum(x.startswith("contact") for x in titles) == 2
+        # time labels are short numbers of seconds, not float reprs
+        labels = chromium.js(f"[...{svg}.querySelectorAll('text')].map(e => e.textContent)")
+        assert "0" in labels and all(len(x) <= 4 for x in labels if x.replace(".", "").isdigit())
+        text = chromium.js("document.body.innerText")
+        for part in ("felt levels", "speed command", "haptic force"):
+            assert part in text
+        # the cursor and the inspector follow a seek, a step and a jump to the next marker
+        page.seek(1.0)
+        i = page.index
+        chromium.wait_for(f"{svg}.dataset.cursor === '{t[i]:.3f}'", 20)
+        chromium.wait_for(f"document.body.innerText.includes('{i} of {len(flight)}')", 20)
+        page.step(1)
+        chromium.wait_for(f"{svg}.dataset.cursor === '{t[i + 1]:.3f}'", 20)
+        assert page.jump_marker(1) == 100
+        chromium.wait_for(f"{svg}.dataset.cursor === '{t[100]:.3f}'", 20)
+        assert page.jump_marker(1) == 140
+        chromium.wait_for("document.body.innerText.includes('collision events so far')", 20)
+        time.sleep(2.0)
+        png = screenshot(chromium, tmp_path / "view-replay-timeline.png")
+        _assert_drawn(png, _canvas_box(chromium))
+        # a click on the page's own "marker ▶" button reaches the server
+        chromium.js("[...document.querySelectorAll('button')].find(b => b.innerText.includes('◀ marker')).click()")
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and page.index != 100:
+            time.sleep(0.05)
+        assert page.index == 100

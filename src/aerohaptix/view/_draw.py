@@ -18,9 +18,13 @@ from aerohaptix.protocol import MAX_DUTY
 __all__ = [
     "VestFigure",
     "actuator_positions",
+    "box_mesh",
+    "cylinder_mesh",
     "draw_inflated",
     "draw_scene",
     "level_colors",
+    "merge_meshes",
+    "obstacle_mesh",
     "setup_lights",
     "superellipsoid_mesh",
     "tilt_wxyz",
@@ -76,12 +80,17 @@ def actuator_positions(layout: Any, body: Any = None) -> np.ndarray:
 
 
 def setup_lights(server: Any) -> None:
-    """Plain lights instead of viser's image-based default (which washes colours out).
+    """Plain lights instead of viser's defaults, none casting shadows.
 
-    The environment map is off, so the page also loads no HDR image.
+    viser's default lights cast cascaded shadows (every mesh drawn again into each
+    shadow map, every frame) and its image-based environment washes colours out and
+    loads an HDR image; in software WebGL (SwiftShader) the shadow passes alone cost
+    most of a frame.  Both are off; an ambient, a hemisphere and one directional
+    light (no shadow) light the scene.
     """
     sc = server.scene
     sc.configure_environment_map(hdri=None)
+    sc.configure_default_lights(enabled=False, cast_shadow=False)
     sc.add_light_ambient("/lights/ambient", intensity=1.3)
     sc.add_light_directional("/lights/sun", intensity=1.8, wxyz=(0.92, 0.2, 0.3, 0.0))
     sc.add_light_hemisphere("/lights/sky", intensity=0.6)
@@ -102,22 +111,89 @@ def _axis_wxyz(axis: int) -> tuple[float, float, float, float]:
     return (1.0, 0.0, 0.0, 0.0)
 
 
+_CUBE_FACES = np.array([[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+                        [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]],
+                       dtype=np.uint32)
+
+
+def _outward(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Faces of a convex mesh centred at 0, each turned to face outwards."""
+    tri = verts[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normal, tri.mean(axis=1)) < 0
+    faces = faces.copy()
+    faces[inward] = faces[inward][:, ::-1]
+    return faces
+
+
+def box_mesh(center: Sequence[float], half: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of an axis-aligned box (outward faces)."""
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    v = corners * np.asarray(half, float)
+    return np.asarray(center, float) + v, _outward(v, _CUBE_FACES)
+
+
+def cylinder_mesh(center: Sequence[float], radius: float, half_length: float, axis: int,
+                  n: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of a closed cylinder along world axis ``axis``."""
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    ring = np.stack([radius * np.cos(a), radius * np.sin(a)], axis=1)
+    u, v = [k for k in range(3) if k != axis]
+    verts = np.zeros((2 * n + 2, 3))
+    for side, sgn in enumerate((-1.0, 1.0)):
+        verts[side * n:(side + 1) * n, u] = ring[:, 0]
+        verts[side * n:(side + 1) * n, v] = ring[:, 1]
+        verts[side * n:(side + 1) * n, axis] = sgn * half_length
+    verts[2 * n, axis], verts[2 * n + 1, axis] = -half_length, half_length
+    faces = []
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [(i, j, n + j), (i, n + j, n + i), (2 * n, j, i), (2 * n + 1, n + i, n + j)]
+    return verts + np.asarray(center, float), _outward(verts, np.asarray(faces, np.uint32))
+
+
+def merge_meshes(parts: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh of many (one draw call in the browser instead of one per part)."""
+    verts, faces, base = [], [], 0
+    for v, f in parts:
+        verts.append(np.asarray(v, np.float32))
+        faces.append(np.asarray(f, np.uint32) + base)
+        base += len(v)
+    return np.concatenate(verts), np.concatenate(faces)
+
+
+def obstacle_mesh(o: Any) -> tuple[np.ndarray, np.ndarray]:
+    """An obstacle's true shape as a mesh in world coordinates."""
+    if o.kind == "cube":
+        return box_mesh(o.center, o.half_extents)
+    if o.kind == "sphere":
+        v, f = superellipsoid_mesh((o.half_extents[0],) * 3, 2.0, 12, 24)
+        return v + np.asarray(o.center, np.float32), f
+    return cylinder_mesh(o.center, o.radius, o.half_extents[o.axis], o.axis)
+
+
 def draw_scene(server: Any, scene: Any, *, prefix: str = "/scene", wall_opacity: float = 0.55,
                ring_spacing: float = 2.0) -> dict[str, Any]:
     """Add a scene's walls (with rings every ``ring_spacing`` m), start/goal lines and obstacles.
 
     Every obstacle is drawn as its true shape (box, sphere, cylinder along its axis).
-    Returns the handles by name.
+    Static geometry is merged so the page has few draw calls whatever the scene
+    holds: the floor, the other walls, the rings (start green, goal red) and one mesh
+    per obstacle kind.  Returns the handles by name (``floor``, ``walls``, ``rings``,
+    ``obstacles_<kind>``).
     """
     handles: dict[str, Any] = {}
     sc = server.scene
-    for w in scene.walls:
-        floor = w.normal[2] > 0.5
-        handles[w.name] = sc.add_box(
-            f"{prefix}/walls/{w.name}", color=(96, 98, 110) if floor else (150, 154, 168),
-            dimensions=_box_dims(w, 0.02), position=tuple(w.point),
-            opacity=None if floor else wall_opacity, side="double", cast_shadow=False,
-            receive_shadow=False)
+    floors = [w for w in scene.walls if w.normal[2] > 0.5]
+    sides = [w for w in scene.walls if not w.normal[2] > 0.5]
+    for key, walls, color, opacity in (("floor", floors, (96, 98, 110), None),
+                                        ("walls", sides, (150, 154, 168), wall_opacity)):
+        if walls:
+            v, f = merge_meshes([box_mesh(w.point, np.asarray(_box_dims(w, 0.02)) / 2) for w in walls])
+            handles[key] = sc.add_mesh_simple(f"{prefix}/{key}", v, f, color=color, opacity=opacity,
+                                              side="double" if opacity else "front",
+                                              flat_shading=True, cast_shadow=False,
+                                              receive_shadow=False)
     t = scene.tunnel
     lo, hi = t.bounds
     a = t.axis
@@ -135,24 +211,21 @@ def draw_scene(server: Any, scene: Any, *, prefix: str = "/scene", wall_opacity:
         return np.array([[pts[i], pts[(i + 1) % 4]] for i in range(4)])
 
     stations = np.arange(0.0, t.length + 1e-9, ring_spacing)
-    segs = np.concatenate([ring(s) for s in stations]).astype(np.float32)
-    handles["rings"] = sc.add_line_segments(f"{prefix}/rings", segs, (40, 40, 48), thickness=0.02)
-    handles["start"] = sc.add_line_segments(f"{prefix}/start", ring(0.0).astype(np.float32),
-                                            (40, 190, 60), thickness=0.05)
-    handles["goal"] = sc.add_line_segments(f"{prefix}/goal", ring(t.length).astype(np.float32),
-                                           (220, 40, 40), thickness=0.05)
+    segs = [ring(s) for s in stations] + [ring(0.0), ring(t.length)]
+    cols = ([np.full((4, 2, 3), (40, 40, 48))] * len(stations)
+            + [np.full((4, 2, 3), (40, 190, 60)), np.full((4, 2, 3), (220, 40, 40))])
+    # screen-space lines: world-unit lines get a second antialiasing pass in viser's client
+    handles["rings"] = sc.add_line_segments(f"{prefix}/rings", np.concatenate(segs).astype(np.float32),
+                                            np.concatenate(cols).astype(np.uint8), thickness=2.0,
+                                            thickness_units="screen")
+    by_kind: dict[str, list[Any]] = {}
     for o in scene.obstacles:
-        name = f"{prefix}/obstacles/{o.name}"
-        color = _KIND_COLORS[o.kind]
-        if o.kind == "cube":
-            handles[o.name] = sc.add_box(name, color=color, dimensions=tuple(2 * h for h in o.half_extents),
-                                         position=o.center)
-        elif o.kind == "sphere":
-            handles[o.name] = sc.add_icosphere(name, radius=o.half_extents[0], color=color,
-                                               subdivisions=3, position=o.center)
-        else:
-            handles[o.name] = sc.add_cylinder(name, radius=o.radius, height=2 * o.half_extents[o.axis],
-                                              color=color, position=o.center, wxyz=_axis_wxyz(o.axis))
+        by_kind.setdefault(o.kind, []).append(o)
+    for kind, obs in by_kind.items():
+        v, f = merge_meshes([obstacle_mesh(o) for o in obs])
+        handles[f"obstacles_{kind}"] = sc.add_mesh_simple(
+            f"{prefix}/obstacles_{kind}", v, f, color=_KIND_COLORS[kind], flat_shading=kind == "cube",
+            cast_shadow=False, receive_shadow=False)
     return handles
 
 

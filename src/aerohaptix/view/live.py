@@ -28,7 +28,16 @@ from typing import Any
 
 import numpy as np
 
-from aerohaptix.view._draw import VestFigure, draw_scene, setup_lights, tilt_wxyz, yaw_wxyz
+from aerohaptix.view._draw import (
+    VestFigure,
+    box_mesh,
+    cylinder_mesh,
+    draw_scene,
+    merge_meshes,
+    setup_lights,
+    tilt_wxyz,
+    yaw_wxyz,
+)
 from aerohaptix.view._server import DEFAULT_PORT, ViewError, server_url, start_server, stop_server
 
 __all__ = ["CAMERAS", "FlightView", "LiveView", "ViewFrame"]
@@ -36,10 +45,30 @@ __all__ = ["CAMERAS", "FlightView", "LiveView", "ViewFrame"]
 CAMERAS: tuple[str, ...] = ("first-person", "chase")
 _FLASH_S = 0.5
 _CHASE_BACK, _CHASE_UP, _CHASE_AHEAD = 3.5, 1.2, 2.0
-_HUD_OFFSET = (1.0, -0.5, -0.3)  # body-frame place of the vest figure in front of the camera
-_HUD_SCALE = 0.4
+_HUD_OFFSET = (1.0, 0.42, -0.26)  # body-frame place of the vest figure: lower left (the panel is right)
+_HUD_SCALE = 0.5
 # OpenCV camera axes (x right, y down, z ahead) in the body frame FLU
 _CAM_TO_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+_HUD_PERIOD = 0.2  # the heads-up text is re-sent at most 5 times a second (a React re-render each)
+
+
+def _add_drone_model(sc: Any, name: str, fov_deg: float) -> None:
+    """The drone as two meshes (body and rotors) plus its camera frustum: three draw calls."""
+    import viser.transforms as vtf
+
+    sc.add_mesh_simple(f"{name}/body", *box_mesh((0, 0, 0), (0.16, 0.16, 0.04)), color=(30, 30, 36),
+                       flat_shading=True, cast_shadow=False, receive_shadow=False)
+    rotors = merge_meshes([cylinder_mesh((0.16 * dx, 0.16 * dy, 0.05), 0.09, 0.0075, 2, 16)
+                           for dx, dy in ((1, 1), (1, -1), (-1, 1), (-1, -1))])
+    sc.add_mesh_simple(f"{name}/rotors", *rotors, color=(60, 160, 230), cast_shadow=False,
+                       receive_shadow=False)
+    a_h = math.radians(fov_deg) / 2
+    sc.add_camera_frustum(f"{name}/camera", fov=2 * math.atan(math.tan(a_h) * 9 / 16),
+                          aspect=16 / 9, scale=0.25, color=(60, 160, 230),
+                          wxyz=vtf.SO3.from_matrix(_CAM_TO_BODY).wxyz, position=(0.17, 0.0, 0.0),
+                          cast_shadow=False, receive_shadow=False)
 
 
 @dataclass(frozen=True)
@@ -101,8 +130,6 @@ class FlightView:
         if not 0 < fov_deg < 180:
             raise ViewError(f"fov_deg: expected 0 < fov < 180, got {fov_deg!r}", field="fov_deg",
                             value=fov_deg)
-        import viser.transforms as vtf
-
         self.server = server
         self.scene = scene
         self.layout = layout
@@ -112,15 +139,7 @@ class FlightView:
         setup_lights(server)
         self.scene_handles = draw_scene(server, scene) if scene is not None else {}
         self.drone = sc.add_frame("/drone", show_axes=False)
-        sc.add_box("/drone/body", color=(30, 30, 36), dimensions=(0.32, 0.32, 0.08))
-        for k, (dx, dy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-            sc.add_cylinder(f"/drone/rotor{k}", radius=0.09, height=0.015, color=(60, 160, 230),
-                            position=(0.16 * dx, 0.16 * dy, 0.05))
-        cam_q = vtf.SO3.from_matrix(_CAM_TO_BODY).wxyz
-        a_h = math.radians(self.fov_deg) / 2
-        sc.add_camera_frustum("/drone/camera", fov=2 * math.atan(math.tan(a_h) * 9 / 16),
-                              aspect=16 / 9, scale=0.25, color=(60, 160, 230), wxyz=cam_q,
-                              position=(0.17, 0.0, 0.0))
+        _add_drone_model(sc, "/drone", self.fov_deg)
         self.trail = None
         self._trail_pts: list[np.ndarray] = []
         self.hud_frame = sc.add_frame("/hud", show_axes=False)
@@ -147,6 +166,8 @@ class FlightView:
             "vest: grey off, yellow (level 1) to red (15)"
             + (" · arrows: blue u_ref, green u_safe" if arrows else ""), order=gui_order + 0.2)
         self._flash_until = -math.inf
+        self._hud_at = -math.inf
+        self._hud_pending: str | None = None
         self._last_events = 0
         self._last: ViewFrame | None = None
         self.camera_choice.on_update(lambda _e: self._redraw_camera())
@@ -211,6 +232,8 @@ class FlightView:
             self.drone.position = tuple(float(x) for x in f.q)
             self.drone.wxyz = yaw_wxyz(f.yaw)
             self.drone.visible = self.camera_choice.value != "first-person"
+            if self.trail is not None:
+                self.trail.visible = self.drone.visible
             self.hud_frame.position = tuple(float(x) for x in pos)
             self.hud_frame.wxyz = yaw_wxyz(f.yaw)
             self.flash.visible = now < self._flash_until or f.collided
@@ -220,13 +243,28 @@ class FlightView:
                     self.vest.set_levels(lv)
             if self.arrows is not None:
                 self._draw_arrows(f)
-            self.hud.content = hud_text(f, length)
+            self._set_hud(hud_text(f, length), now, force=first or f.collided != (
+                self._last is not None and self._last.collided))
         for client in server.get_clients().values():
             self._place_camera(client, f)
         self._last = f
 
+    def _set_hud(self, text: str, now: float, *, force: bool = False) -> None:
+        if force or now - self._hud_at >= _HUD_PERIOD:
+            self.hud.content = text
+            self._hud_at, self._hud_pending = now, None
+        else:
+            self._hud_pending = text
+
+    def flush_hud(self) -> None:
+        """Send the newest heads-up text now (it is otherwise re-sent at most 5 times a second)."""
+        with self._lock:
+            if self._hud_pending is not None:
+                self._set_hud(self._hud_pending, time.monotonic(), force=True)
+
     def expire_flash(self) -> None:
         """Hide the collision flash once its time is over (called while no frames arrive)."""
+        self.flush_hud()
         with self._lock:
             last = self._last
             if self.flash.visible and time.monotonic() >= self._flash_until and not (
@@ -251,7 +289,11 @@ class FlightView:
         if collided is not None:
             colors[np.asarray(collided[1:], bool)] = (255, 40, 40)
         colors = np.repeat(colors[:, None, :], 2, axis=1)
-        self.trail = self.server.scene.add_line_segments("/path", seg, colors, thickness=0.03)
+        # screen-space width (a world-width line through the camera fills the first-person
+        # view); hidden in first-person, where it would run through the camera
+        self.trail = self.server.scene.add_line_segments("/path", seg, colors, thickness=3.0,
+                                                         thickness_units="screen")
+        self.trail.visible = self.camera_choice.value != "first-person"
 
 
 class LiveView:

@@ -26,7 +26,7 @@ import numpy as np
 from aerohaptix.view._server import DEFAULT_PORT, ViewError, server_url, start_server, stop_server
 from aerohaptix.view.live import FlightView, ViewFrame
 
-__all__ = ["SPEEDS", "Flight", "FlightReplay", "load_flight", "save_replay_html"]
+__all__ = ["SPEEDS", "Flight", "FlightReplay", "fields_at", "load_flight", "save_replay_html"]
 
 SPEEDS: tuple[str, ...] = ("0.25x", "0.5x", "1x", "2x", "4x")
 
@@ -166,33 +166,104 @@ def load_flight(path: str | Path, *, scene: Any = None, layout: Any = None) -> F
                   source=str(path))
 
 
+def _fmt_vec(v: Any) -> str:
+    if v is None:
+        return "n/a"
+    return "(" + ", ".join(f"{float(x):+.2f}" for x in np.asarray(v, float)) + ")"
+
+
+def fields_at(flight: Flight, i: int) -> str:
+    """The logged fields of frame ``i`` as a markdown table (the replay's inspector)."""
+    f = flight.frame
+    row = f.iloc[i]
+    items: list[tuple[str, str]] = [
+        ("frame", f"{i} of {len(flight)}"),
+        ("t", f"{flight.t[i] - flight.t[0]:.3f} s (log t {flight.t[i]:.3f})"),
+        ("position q", _fmt_vec(flight.q[i]) + " m"),
+        ("velocity v", _fmt_vec(flight.v[i]) + f" m/s, |v| {np.linalg.norm(flight.v[i]):.2f}"),
+        ("yaw", f"{math.degrees(flight.yaw[i]):.1f} deg"),
+        ("along", f"{flight.along[i]:.2f} m"),
+    ]
+    if flight.u_ref is not None:
+        items.append(("u_ref (operator)", _fmt_vec(flight.u_ref[i]) + " m/s"))
+    if flight.u_safe is not None:
+        items.append(("u_safe (after CBF)", _fmt_vec(flight.u_safe[i]) + " m/s"))
+    if all(c in f for c in ("force_x", "force_y", "force_z")):
+        items.append(("force", _fmt_vec(row[["force_x", "force_y", "force_z"]].to_numpy(float))))
+    for col, label in (("solver_status", "solver"), ("input_disagreement", "input disagreement"),
+                       ("visible_obstacles", "visible obstacles"),
+                       ("vibrating_obstacles", "vibrating obstacles")):
+        if col in f:
+            val = row[col]
+            items.append((label, f"{val:.3f}" if isinstance(val, float) else str(val)))
+    contact = bool(flight.collided[i])
+    name = str(row["collision_name"]) if "collision_name" in f and contact else ""
+    items.append(("contact", ("yes: " + name if name else "yes") if contact else "no"))
+    items.append(("collision events so far", str(int(flight.events[i]))))
+    lv = flight.felt if flight.felt is not None else flight.levels
+    if lv is not None and flight.layout is not None:
+        on = [f"{a.id}:{int(lv[i, k])}" for k, a in enumerate(flight.layout) if lv[i, k] > 0]
+        label = "felt levels" if flight.felt is not None else "sent levels"
+        items.append((label, " ".join(on) if on else "all off"))
+    for c in f.columns:
+        if c == "probe" or c.startswith("probe_") or c == "paused":
+            items.append((c, str(row[c])))
+    return "| field | value at the cursor |\n|---|---|\n" + "\n".join(
+        f"| {k} | {v} |" for k, v in items)
+
+
 class FlightReplay:
-    """A replay page: the flight view plus time slider, play/pause and speed."""
+    """A replay page: the flight view, a timeline with markers and linked plots, an inspector.
+
+    Controls: time slider (ticks in seconds), play/pause, one frame back/forward, the
+    previous/next marker (collision or probe), loop, speed, the camera presets.  The
+    timeline and plots under the slider share one cursor with the 3-D view; the
+    table under them shows the logged fields of the frame at the cursor.
+    """
 
     def __init__(self, flight: Flight, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  allow_remote: bool = False, camera: str = "chase", fov_deg: float = 90.0) -> None:
+        from aerohaptix.view._timeline import Timeline, format_time, nice_ticks
+
         self.flight = flight
         self.server = start_server(host, port, allow_remote=allow_remote, what="replay")
         try:
             self.view = FlightView(self.server, flight.scene, flight.layout, fov_deg=fov_deg,
-                                   camera=camera, arrows=True, gui_order=10.0)
+                                   camera=camera, arrows=True, gui_order=20.0)
             self.view.draw_path(flight.q, flight.collided)
             gui = self.server.gui
             dt = float(np.median(np.diff(flight.t))) if len(flight) > 1 else 0.02
             self._t0 = float(flight.t[0])
-            self.time = gui.add_slider("time (s)", 0.0, max(flight.duration, dt), round(dt, 4), 0.0,
-                                       order=0.0)
+            end = math.ceil(max(flight.duration, dt) * 100) / 100
+            ticks = nice_ticks(0.0, end, 4)
+            step_s = float(ticks[1] - ticks[0]) if len(ticks) > 1 else end
+            marks = tuple((float(x), format_time(float(x), step_s) + " s") for x in ticks)
+            self.time = gui.add_slider("time (s)", 0.0, end, 0.01, 0.0, marks=marks, order=0.0)
             self.play_button = gui.add_button("play / pause", order=1.0)
+            self.back_button = gui.add_button("◀ frame", order=1.1)
+            self.fwd_button = gui.add_button("frame ▶", order=1.2)
+            self.prev_marker = gui.add_button("◀ marker", order=1.3)
+            self.next_marker = gui.add_button("marker ▶", order=1.4)
+            self.loop = gui.add_checkbox("loop", False, order=1.5)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x", order=2.0)
+            self.timeline = Timeline(flight)
+            self.plots = gui.add_html(self.timeline.svg(0.0), order=3.0)
+            self.inspector = gui.add_markdown(fields_at(flight, 0), order=4.0)
         except BaseException:
             stop_server(self.server)
             raise
         self._playing = threading.Event()
         self._stop = threading.Event()
         self._seeking = False
+        self._panel_at = -math.inf
+        self._panel_index = -1
         self.index = -1
         self.time.on_update(lambda _e: self._from_slider())
         self.play_button.on_click(lambda _e: self.toggle())
+        self.back_button.on_click(lambda _e: self.step(-1))
+        self.fwd_button.on_click(lambda _e: self.step(1))
+        self.prev_marker.on_click(lambda _e: self.jump_marker(-1))
+        self.next_marker.on_click(lambda _e: self.jump_marker(1))
         self._thread = threading.Thread(target=self._run, name="aerohaptix-replay", daemon=True)
         self._thread.start()
         self.seek(0.0)
@@ -205,7 +276,7 @@ class FlightReplay:
     def playing(self) -> bool:
         return self._playing.is_set()
 
-    def seek(self, t: float) -> int:
+    def seek(self, t: float, *, _panel_now: bool = True) -> int:
         """Show the frame at ``t`` seconds from the start of the log; return its index."""
         i = self.flight.index_at(self._t0 + float(t))
         self.index = i
@@ -213,10 +284,40 @@ class FlightReplay:
         if not self._seeking:
             self._seeking = True
             try:
-                self.time.value = round(float(self.flight.t[i]) - self._t0, 4)
+                self.time.value = round(float(self.flight.t[i]) - self._t0, 2)
             finally:
                 self._seeking = False
+        self._update_panels(_panel_now)
         return i
+
+    def _update_panels(self, now: bool) -> None:
+        """Cursor of the plots and the inspector: at once on a seek, 5 times a second in play."""
+        wall = time.monotonic()
+        if self.index == self._panel_index or (not now and wall - self._panel_at < 0.2):
+            return
+        self._panel_at, self._panel_index = wall, self.index
+        self.plots.content = self.timeline.svg(float(self.flight.t[self.index]) - self._t0)
+        self.inspector.content = fields_at(self.flight, self.index)
+        self.view.flush_hud()
+
+    def step(self, frames: int) -> int:
+        """Pause and move ``frames`` frames (negative: back)."""
+        self._playing.clear()
+        i = min(max(self.index + int(frames), 0), len(self.flight) - 1)
+        return self.seek(float(self.flight.t[i]) - self._t0)
+
+    def jump_marker(self, direction: int) -> int:
+        """Pause and go to the previous (-1) or next (+1) collision or probe marker."""
+        self._playing.clear()
+        m = self.timeline.markers
+        marks = sorted(set(m.collisions) | set(m.probes))
+        if direction > 0:
+            later = [k for k in marks if k > self.index]
+            i = later[0] if later else self.index
+        else:
+            earlier = [k for k in marks if k < self.index]
+            i = earlier[-1] if earlier else self.index
+        return self.seek(float(self.flight.t[i]) - self._t0)
 
     def _from_slider(self) -> None:
         if not self._playing.is_set() and not self._seeking:
@@ -230,6 +331,7 @@ class FlightReplay:
         """Play or pause."""
         if self._playing.is_set():
             self._playing.clear()
+            self._update_panels(True)
         else:
             if self.index >= len(self.flight) - 1:
                 self.seek(0.0)
@@ -244,9 +346,13 @@ class FlightReplay:
             while self._playing.is_set() and not self._stop.is_set():
                 speed = float(self.speed.value.rstrip("x"))
                 t = start_t + (time.monotonic() - start_wall) * speed
-                i = self.seek(t)
+                i = self.seek(t, _panel_now=False)
                 if i >= len(self.flight) - 1:
+                    if self.loop.value:
+                        self.seek(0.0)
+                        break  # restart the clock from the start
                     self._playing.clear()
+                    self._update_panels(True)
                     break
                 time.sleep(1 / 30)
                 if float(self.speed.value.rstrip("x")) != speed:
