@@ -16,7 +16,7 @@ EXTRA_OF: dict[str, str] = {
     "torch": "layout", "trimesh": "layout", "rtree": "layout", "websockets": "layout",
     # teleop: gamepad and AirSim
     "pygame": "teleop", "cosysairsim": "teleop",
-    "viser": "view", "pylsl": "lsl", "pymavlink": "mavlink", "ray": "ray", "SALib": "sensitivity",
+    "viser": "view", "rerun": "rerun", "pylsl": "lsl", "pymavlink": "mavlink", "ray": "ray", "SALib": "sensitivity",
     # fast: the compiled CBF kernel
     "numba": "fast", "llvmlite": "fast",
 }

@@ -22,6 +22,7 @@ from aerohaptix.study.cli import app as _study_app
 from aerohaptix.teleop.cli import app as _teleop_app
 from aerohaptix.vest.cli import app as _vest_app
 from aerohaptix.view.cli import app as _view_app
+from aerohaptix.view.log_cli import app as _log_app
 
 __all__ = ["app", "main"]
 
@@ -42,6 +43,7 @@ app.add_typer(_study_app, name="study", help="User study: design, simulated runs
 app.add_typer(
     _teleop_app, name="teleop", help="Live flying: gamepad/Falcon, simulator/AirSim, vest/force."
 )
+app.add_typer(_log_app, name="log", help="Flight logs: export to other tools (Rerun).")
 app.add_typer(_bridge_app, name="bridge", help="A real vehicle over MAVLink: vest feedback only; LSL streams.")
 
 

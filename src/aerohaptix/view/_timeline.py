@@ -135,7 +135,6 @@ class Timeline:
         self.duration = max(float(self.t[-1]), 1e-6)
         self.markers = Markers.from_flight(flight)
         x = self._x
-        parts: list[str] = []
         # ---- time axis with markers
         ticks = nice_ticks(0.0, self.duration, 5)
         step = float(ticks[1] - ticks[0]) if len(ticks) > 1 else self.duration
