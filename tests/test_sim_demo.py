@@ -36,6 +36,10 @@ def test_demo_writes_every_promised_file(tmp_path):
                     assert f'flights/{f.name}' in html
                     ET.parse(f)  # well-formed XML
     assert "http" not in html  # offline: nothing from a CDN
+    # every column the page's table shows is defined on the page
+    for col in table.columns.drop("flight"):
+        assert f"<dt><code>{col}</code></dt>" in html, col
+    assert "Reading the results" in html and "One flight cannot show" in html
     assert written["html"] == out / "index.html"
     # each flight: its replay command, and (viser installed) its static 3-D replay page
     for d in ("forward", "right", "upward"):
@@ -102,3 +106,19 @@ def test_figures_mark_vibrations_and_show_all_32_actuators(tmp_path):
     drawn = {(int(e.get("data-actuator")), int(e.get("data-level"))) for e in cells}
     logged = {(ids[k], int(v)) for k in range(lev.shape[1]) for v in lev[:, k] if v > 0}
     assert drawn == logged
+
+
+def test_report_defines_columns_and_says_when_a_result_contradicts_the_paper():
+    import pytest
+
+    from aerohaptix.sim._report_text import columns_html, reading_html
+
+    with pytest.raises(KeyError, match="new_metric"):
+        columns_html(["collision_events", "new_metric"])
+    assert "input_disagreement_trim10" in columns_html(["input_disagreement_trim10"])
+    table = pd.DataFrame({"direction": ["upward"] * 3 + ["forward"] * 3,
+                          "condition": ["NA", "FSC", "VSC"] * 2,
+                          "collision_events": [1, 2, 3, 4, 4, 2]})
+    text = reading_html(table)
+    assert "upward tunnel: VSC had <b>more</b> collision events than NA (3 vs 1), the opposite of the paper" in text
+    assert "forward tunnel: VSC had fewer collision events than NA (2 vs 4)" in text

@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from aerohaptix.sim._report_text import columns_html, reading_html
+
 if TYPE_CHECKING:
     from aerohaptix.sim.trial import TrialResult
 
@@ -222,6 +224,9 @@ def plot_path(result: TrialResult, path: str | Path) -> Path:
     return svg.save(path)
 
 
+_OFF_FILL = "#f2f2f2"
+
+
 def _runs(row: np.ndarray) -> list[tuple[int, int, int]]:
     """``(start, stop, level)`` of each run of equal non-zero levels in one actuator's row."""
     change = np.flatnonzero(np.diff(row)) + 1
@@ -248,7 +253,9 @@ def plot_levels(result: TrialResult, path: str | Path) -> Path:
     note = "" if feedback == "vibration" else f" (no vibrotactile feedback in {result.condition})"
     svg.text(8, 16, f"{result.scene.direction} tunnel, {result.condition}: actuator levels sent to the vest{note}",
              size=12)
-    svg.add("rect", x=heat.x0, y=heat.y0, width=heat.w, height=heat.h, fill=_MAGMA[0])
+    # level 0 (off) light grey, not the colour map's black: a flight with no vibration
+    # (NA, FSC) shows an empty map rather than a black block
+    svg.add("rect", x=heat.x0, y=heat.y0, width=heat.w, height=heat.h, fill=_OFF_FILL)
     dirs = result.actuator_directions
     for k, aid in enumerate(result.actuator_ids):
         y = heat.y0 + k * row_h
@@ -446,11 +453,15 @@ th, td {{ border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; whit
 th {{ background: #f0f0f0; }}
 img {{ max-width: 100%; display: block; margin: 0.5em 0; border: 1px solid #eee; }}
 section {{ margin-top: 2em; }}
+dl.columns dt {{ font-weight: bold; margin-top: 0.4em; }}
+dl.columns dd {{ margin-left: 1.5em; }}
 </style></head><body>
 <h1>{html.escape(title)}</h1>
 <ul>{notes_html}</ul>
 <p><a href="metrics.csv">metrics.csv</a> &middot; <a href="metrics.json">metrics.json</a></p>
 <div style="overflow-x: auto"><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>
+{columns_html(list(shown.columns))}
+{reading_html(table)}
 <img src="summary.svg" alt="summary">
 {''.join(sections)}
 </body></html>
