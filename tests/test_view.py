@@ -222,7 +222,7 @@ def test_teleop_fly_opens_the_view_when_asked() -> None:
     from aerohaptix.teleop.cli import app
 
     res = CliRunner().invoke(app, ["fly", "--input", "scripted", "--condition", "NA", "--duration", "1",
-                                   "--fast", "--view", "--view-port", "0"])
+                                   "--fast", "--view", "--http-port", "0"])
     assert res.exit_code == 0, res.output
     assert "operator view: http://127.0.0.1:" in res.output
     res = CliRunner().invoke(app, ["fly", "--input", "scripted", "--condition", "NA", "--duration", "1",
@@ -281,3 +281,65 @@ def test_a_paced_flight_lights_the_vest_figure_with_what_reached_the_skin() -> N
     assert lit, "no drawn frame had a vibration"
     for f, shown in lit:
         assert shown.tolist() == f.felt.tolist()  # the figure shows what reached the skin
+
+
+def test_view_commands_end_on_ctrl_c_like_the_vest_panel(tmp_path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from aerohaptix.sim.scenefile import save_scene
+
+    save_scene(generate_scene("forward", seed=1), tmp_path / "scene.json")
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code = "import sys; from aerohaptix.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, "view", "scene", str(tmp_path / "scene.json"),
+                             "--http-port", "0"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        first = proc.stdout.readline()
+        assert "scene " in first and "http://127.0.0.1:" in first
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and out.strip() == "error: interrupted"
+
+
+def test_a_busy_web_port_is_an_error_naming_it() -> None:
+    import socket
+
+    from aerohaptix.view._server import start_server
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(OSError, match=f"port {port} on 127.0.0.1 is busy"):
+            start_server("127.0.0.1", port, what="replay")
+
+
+def test_save_html_and_demo_out_never_overwrite_or_create_parents(flight_log, tmp_path) -> None:
+    from aerohaptix.cli import main
+
+    path, _scene, _result = flight_log
+    page = tmp_path / "replay.html"
+    page.write_text("keep")
+    assert main(["view", "replay", str(path), "--save-html", str(page)]) == 2  # "give --force"
+    assert page.read_text() == "keep"
+    assert main(["view", "replay", str(path), "--save-html", str(tmp_path / "no" / "r.html")]) == 2
+    assert not (tmp_path / "no").exists()
+    assert main(["demo", "--out", str(tmp_path / "nonexistent" / "x"), "--quick"]) == 2
+    assert not (tmp_path / "nonexistent").exists()
+    # the old spelling --port still works for the web port of view replay / view scene
+    from typer.testing import CliRunner
+
+    from aerohaptix.view.cli import app
+
+    res = CliRunner().invoke(app, ["replay", "--help"])
+    assert "--http-port" in res.output and "--port" in res.output

@@ -62,6 +62,9 @@ def run_demo(
     out = Path(out)
     get_preset(preset)  # a bad preset is reported before anything is drawn
     refuse_overwrite(out, force)
+    if not out.parent.is_dir():
+        # only the folder --out names is created, never the folders above it
+        raise FileNotFoundError(f"{out.parent}: no such folder for --out {out} (create it first)")
     participant = sample_operator(seed)
     if quick:
         cfg = GeneratorConfig(n_obstacles=5, along_range=(4.0, 12.0))

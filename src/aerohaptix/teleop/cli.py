@@ -133,7 +133,7 @@ def fly(
     lsl_wait: Annotated[float, typer.Option(help="Wait up to this long for a recorder on the marker stream before starting (s).")] = 0.0,
     view: Annotated[bool | None, typer.Option("--view/--no-view", help="Open the operator view in the browser (default: on when a person flies the sim world, which has no window of its own).")] = None,
     view_host: Annotated[str, typer.Option(help="Address the operator view listens on.")] = "127.0.0.1",
-    view_port: Annotated[int, typer.Option(min=0, max=65535, help="Port of the operator view (0: any free one).")] = 8080,
+    view_port: Annotated[int, typer.Option("--http-port", "--view-port", min=0, max=65535, help="Web port of the operator view (0: any free one); --view-port is the old spelling. (--port is the vest's serial port.)")] = 8080,
     allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Allow a --view-host that is not loopback.")] = False,
 ) -> None:
     """Fly one live flight; Ctrl-C or the gamepad's Start button ends it, the log is written either way."""

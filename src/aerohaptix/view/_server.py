@@ -46,6 +46,12 @@ def start_server(host: str = "127.0.0.1", port: int = DEFAULT_PORT, *, allow_rem
             server = viser.ViserServer(host=host, port=port, verbose=False)
     except OSError as exc:
         raise OSError(f"{what}: cannot listen on {host}:{port} ({exc.strerror or exc})") from exc
+    if port != 0 and server.get_port() != port:
+        # viser moves on to the next free port by itself; a page elsewhere than asked is an error
+        got = server.get_port()
+        stop_server(server)
+        raise OSError(f"{what}: port {port} on {host} is busy (another program listens there); "
+                      f"choose another with --http-port, or 0 for any free one (viser offered {got})")
     server.scene.set_up_direction("+z")
     return server
 
