@@ -193,6 +193,7 @@ def _pages(seconds: float, repeats: int) -> list[tuple[str, list[dict]]]:
              ("replay, playing", replay))
     out: dict[str, list[dict]] = {name: [] for name, _f in pages}
     with launch(tmp, 1100, 700) as tools:
+        tools.timeout = 300.0  # a loaded machine: SwiftShader may hold the page's thread for long
         tools.call("Page.enable")
         tools.call("Page.addScriptToEvaluateOnNewDocument", source=_HOOK)
         browser_pid = _chromium_pid(tmp)

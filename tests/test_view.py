@@ -343,3 +343,16 @@ def test_save_html_and_demo_out_never_overwrite_or_create_parents(flight_log, tm
 
     res = CliRunner().invoke(app, ["replay", "--help"])
     assert "--http-port" in res.output and "--port" in res.output
+
+
+@pytest.mark.parametrize("direction", ["forward", "right", "upward"])
+def test_static_replay_camera_sees_the_whole_path(direction) -> None:
+    from aerohaptix.view.replay import fit_path_camera
+
+    result = run_trial(generate_scene(direction, seed=5), "VSC", seed=5, max_time=4.0)
+    q = result.log[["qx", "qy", "qz"]].to_numpy(float)
+    eye, look = fit_path_camera(q, float(result.log.yaw.iloc[0]), fov_deg=50.0)
+    axis = (look - eye) / np.linalg.norm(look - eye)
+    rays = (q - eye) / np.linalg.norm(q - eye, axis=1, keepdims=True)
+    angle = np.degrees(np.arccos(np.clip(rays @ axis, -1, 1)))
+    assert angle.max() < 25.0  # every point of the path inside the 50-degree view cone

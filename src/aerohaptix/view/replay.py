@@ -29,6 +29,7 @@ from aerohaptix.view.live import FlightView, ViewFrame
 __all__ = ["SPEEDS", "Flight", "FlightReplay", "fields_at", "load_flight", "save_replay_html"]
 
 SPEEDS: tuple[str, ...] = ("0.25x", "0.5x", "1x", "2x", "4x")
+_PANEL_PERIOD = 0.5  # s between plot-cursor and inspector updates while playing (each re-renders HTML)
 
 
 @dataclass
@@ -291,9 +292,9 @@ class FlightReplay:
         return i
 
     def _update_panels(self, now: bool) -> None:
-        """Cursor of the plots and the inspector: at once on a seek, 5 times a second in play."""
+        """Cursor of the plots and the inspector: at once on a seek, twice a second in play."""
         wall = time.monotonic()
-        if self.index == self._panel_index or (not now and wall - self._panel_at < 0.2):
+        if self.index == self._panel_index or (not now and wall - self._panel_at < _PANEL_PERIOD):
             return
         self._panel_at, self._panel_index = wall, self.index
         self.plots.content = self.timeline.svg(float(self.flight.t[self.index]) - self._t0)
@@ -371,6 +372,27 @@ class FlightReplay:
         self.close()
 
 
+def fit_path_camera(q: np.ndarray, yaw0: float = 0.0, fov_deg: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """A camera (position, look-at) that sees the whole path ``q`` (n, 3): from behind its start
+    direction, raised 35 degrees, at the distance where the path's bounding sphere fits."""
+    q = np.asarray(q, float)
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    centre = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 1.0)
+    dist = radius / math.sin(math.radians(fov_deg) / 2)
+    span = hi - lo
+    # look across the longest horizontal extent of the path (from its side), lifted
+    if span[0] >= span[1]:
+        side = np.array([0.0, -1.0, 0.0])
+    else:
+        side = np.array([1.0, 0.0, 0.0])
+    if span[2] > max(span[0], span[1]):  # an upward flight: from the side, level with its middle
+        side = np.array([-math.cos(yaw0), -math.sin(yaw0), 0.0])
+    el = math.radians(35.0)
+    eye = centre + dist * (math.cos(el) * side + math.sin(el) * np.array([0.0, 0.0, 1.0]))
+    return eye, centre
+
+
 def save_replay_html(flight: Flight, path: str | Path, *, fps: float = 10.0) -> Path:
     """Write the flight as one static HTML page that plays the 3-D replay (no server).
 
@@ -384,8 +406,9 @@ def save_replay_html(flight: Flight, path: str | Path, *, fps: float = 10.0) -> 
     try:
         view = FlightView(server, flight.scene, flight.layout, camera="chase", arrows=True)
         view.draw_path(flight.q, flight.collided)
-        first = flight.view_frame(0)
-        pos, look = view._camera_pose(first)
+        # the static page's camera cannot follow the drone (viser records the scene, not the
+        # camera), so it frames the whole flown path: the drone stays in view all along
+        pos, look = fit_path_camera(flight.q, flight.yaw[0] if len(flight.yaw) else 0.0)
         server.initial_camera.position = tuple(pos)
         server.initial_camera.look_at = tuple(look)
         server.initial_camera.up = (0.0, 0.0, 1.0)
