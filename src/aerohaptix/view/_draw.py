@@ -304,7 +304,8 @@ def draw_inflated(server: Any, scene: Any, preset: str = "paper", *, prefix: str
 
 
 class VestFigure:
-    """A body figure wearing the vest: the torso mesh and one sphere per actuator.
+    """A body figure wearing the vest: the torso mesh (blue-grey, so level 1 yellow reads on it),
+    front and back labels, and one sphere per actuator.
 
     ``set_levels`` colours each actuator by its level (grey off, yellow to red) and
     grows it with the level; only the actuators whose level changed are sent to the
@@ -327,9 +328,14 @@ class VestFigure:
         ref = np.asarray(body.reference, dtype=np.float64)
         verts = (np.asarray(verts, np.float64) - ref) * scale
         self.body = sc.add_mesh_simple(f"{name}/body", np.asarray(verts, np.float32),
-                                       np.asarray(faces, np.uint32), color=(205, 185, 165),
+                                       np.asarray(faces, np.uint32), color=(150, 162, 185),
                                        opacity=body_opacity, side="double" if body_opacity else "front",
                                        cast_shadow=False, receive_shadow=False)
+        # front / back marks: which side of the torso faces the drone's heading
+        ext = np.abs(verts[:, 0]).max() if len(verts) else 0.2
+        self.marks = [sc.add_label(f"{name}/{side}", side, position=(sign * (ext + 0.04 * scale), 0.0, 0.0),
+                                   font_screen_scale=0.8)
+                      for side, sign in (("front", 1.0), ("back", -1.0))]
         radius = radius * scale
         self._radius = radius
         self._levels = np.zeros(len(layout), dtype=np.int64)

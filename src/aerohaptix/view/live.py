@@ -46,7 +46,7 @@ CAMERAS: tuple[str, ...] = ("first-person", "chase")
 _FLASH_S = 0.5
 _CHASE_BACK, _CHASE_UP, _CHASE_AHEAD = 3.5, 1.2, 2.0
 _HUD_OFFSET = (1.0, 0.42, -0.26)  # body-frame place of the vest figure: lower left (the panel is right)
-_HUD_SCALE = 0.5
+_HUD_SCALE = 0.4
 # OpenCV camera axes (x right, y down, z ahead) in the body frame FLU
 _CAM_TO_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
