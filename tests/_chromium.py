@@ -37,7 +37,7 @@ class DevTools:
     def __init__(self, ws) -> None:
         self._ws = ws
         self._ids = itertools.count(1)
-        self.timeout = 15.0  # seconds per call (a software renderer's first shader compile can take longer)
+        self.timeout = 60.0  # s per reply: SwiftShader on a loaded 2-core machine is slow
 
     def call(self, method: str, **params):
         i = next(self._ids)
