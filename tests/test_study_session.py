@@ -470,7 +470,7 @@ def test_the_operator_view_shows_nothing_of_the_scene_during_the_probe(tmp_path:
     try:
         flight(req, FlightControl(hub, on_probe))
         v = made[-1].view
-        assert seen["blanked"] and seen["n"] >= 8 and not any(seen["nodes"]) and not any(seen["after_show"])
+        assert seen["blanked"] and seen["n"] >= len(v.scene_handles) + 2 and not any(seen["nodes"]) and not any(seen["after_show"])
         assert seen["hud"].startswith("Paused") and "along" not in seen["hud"]
         assert not v.blanked and v.drone.visible is False  # first person: the drone itself stays hidden
         assert all(h.visible for h in v.scene_handles.values()) and v.hud_frame.visible

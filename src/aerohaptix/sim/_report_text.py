@@ -29,15 +29,25 @@ COLUMNS: dict[str, str] = {
                         "the same object again after a gap of more than 1 s.",
     "collided_frames": "Frames (50 per second) in contact with an obstacle or a wall; one long "
                        "scrape is one event but many frames.",
-    "input_disagreement": "Mean of |u_safe - u_ref| over the cropped flight (m/s): how much the "
+    "input_disagreement": "Mean of |u_safe - u_ref| over the cropped flight (m/s²): how much the "
                           "MultiCBF's safe command differed from what the operator asked. Lower "
                           "means the operator flew as the safety filter wanted, which is what the "
                           "feedback is meant to teach.",
-    "input_disagreement_median": "Median of |u_safe - u_ref| per frame (m/s): robust to a few "
+    "input_disagreement_median": "Median of |u_safe - u_ref| per frame (m/s²): robust to a few "
                                  "large corrections.",
-    "input_disagreement_trim10": "10 % trimmed mean of |u_safe - u_ref| (m/s): the mean after "
+    "input_disagreement_trim10": "10 % trimmed mean of |u_safe - u_ref| (m/s²): the mean after "
                                  "cutting the largest and the smallest 10 % of frames "
                                  "(scipy.stats.trim_mean).",
+    "contact_episodes": "Contacts counted by episode: collided frames less than 1 s apart are one "
+                        "episode, whatever the object (a drone wedged between two bars, touching one "
+                        "then the other, is one episode but many of the paper's events).",
+    "collided_s": "Time in contact with an obstacle or a wall (s).",
+    "input_disagreement_bounded": "The study's primary disagreement measure: the mean of "
+                                  "min(|u_safe - u_ref|, 20 m/s²) per frame, each frame capped at what "
+                                  "the vehicle can deliver (max speed / tau), so one numerically wild "
+                                  "frame cannot decide the mean.",
+    "authority_frames": "Frames whose |u_safe - u_ref| exceeds the vehicle's authority (20 m/s², "
+                        "max speed / tau): corrections the vehicle could not have flown.",
     "barrier_frames": "Frames whose position lies inside an obstacle's inflated CBF barrier "
                       "(h &lt; 0, the walls' planes excluded) of the scene's preset; -1 when not "
                       "computed. Inside the barrier means closer than the safety margin, even "
