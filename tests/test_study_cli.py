@@ -133,8 +133,14 @@ def test_simulate_seeds_reports_how_often_each_hypothesis_holds(tmp_path):
         df = pd.read_csv(tmp_path / f"t_seed{s}.csv", keep_default_na=False)
         assert len(df) == 27 and {"input_disagreement_median", "barrier_frames", "map_bottleneck_m"} <= set(df)
     rob = pd.read_csv(tmp_path / "robustness.csv", keep_default_na=False)
-    assert sorted(set(rob["seed"])) == [9, 10] and "verdict" in rob
-    assert "not people" in (tmp_path / "robustness.md").read_text()
+    assert list(rob.columns[:6]) == ["test", "effect_dz", "ci_low", "ci_high", "holds", "n_seeds"]
+    assert len(rob) == 5 and (rob["n_seeds"] == 2).all() and rob["holds"].between(0, 2).all()
+    assert ((rob["holds_low"] >= 0) & (rob["holds_high"] <= 1)).all()
+    per_seed = pd.read_csv(tmp_path / "robustness_seeds.csv", keep_default_na=False)
+    assert sorted(set(per_seed["seed"])) == [9, 10] and {"verdict", "dz", "np2"} <= set(per_seed)
+    md = (tmp_path / "robustness.md").read_text()
+    assert "not people" in md and "Wilson" in md and "t-interval" in md
+    assert "dz =" in res.output
 
 
 def test_sweep_commands_refuse_bad_settings(tmp_path):

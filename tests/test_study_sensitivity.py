@@ -6,7 +6,6 @@ import pytest
 
 from aerohaptix.study import sensitivity as sens
 from aerohaptix.study.sensitivity import (
-    ASSUMED,
     hypothesis_tests,
     hypothesis_verdicts,
     one_at_a_time,
@@ -47,34 +46,120 @@ def test_verdicts_follow_the_constructed_effects():
     assert hypothesis_verdicts(hypothesis_tests(tab))["H1"] == "partly"
 
 
-def test_one_at_a_time_bookkeeping_and_report(monkeypatch, tmp_path):
-    """The flights replaced by tables whose H1 effect grows with tactile_gain (0 at 0)."""
-    calls = []
+def test_hypothesis_tests_give_dz_and_partial_eta_squared():
+    """dz is the participants' paired differences of marginal means over their SD; np2 is the ANOVA's."""
+    from aerohaptix.study.effects import cohens_dz
+    from aerohaptix.study.stats import rm_anova
+
+    tab = _table(h1=0.4, h2=0.3, noise=0.6, seed=5)
+    t = hypothesis_tests(tab).set_index("test")
+    for test in t.index:
+        r = t.loc[test]
+        means = tab.groupby(["participant", r["factor"]])[r["metric"]].mean().unstack()
+        d = (means[r["higher"]] - means[r["lower"]]).to_numpy()
+        assert r["dz"] == pytest.approx(cohens_dz(d))
+        assert r["dz"] == pytest.approx(r["t"] / np.sqrt(12))
+        assert r["sd_diff"] == pytest.approx(d.std(ddof=1))
+        assert r["participants"] == 12
+        e = rm_anova(tab, r["metric"]).effect(r["factor"])
+        assert r["np2"] == pytest.approx(e.F * e.df1 / (e.F * e.df1 + e.df2))
+
+
+def _fake_runs(calls):
+    """Flights replaced by tables whose H1 effect grows with tactile_gain (0 at 0) plus a per-seed part."""
 
     def fake_run(studies, **kw):
-        calls.append(len(studies))
-        return [_table(h1=s.overrides.get("tactile_gain", 2.0) / 2.0, seed=7) for s in studies]
+        calls.append(studies)
+        return [_table(h1=s.overrides.get("tactile_gain", 2.0) / 2.0 + 0.05 * (s.seed % 3), seed=s.seed)
+                for s in studies]
 
-    monkeypatch.setattr(sens, "_run_studies", fake_run)
-    monkeypatch.setattr(sens, "_plan", lambda *a, **k: None)
-    oat = one_at_a_time(["tactile_gain", "resist"], 12, seed=3)
-    assert calls == [5]  # the baseline plus low and high of two parameters, in one sweep
+    return fake_run
+
+
+def test_one_at_a_time_over_seeds_shares_the_seeds_and_reports_paired_t(monkeypatch, tmp_path):
+    calls = []
+    monkeypatch.setattr(sens, "_run_studies", _fake_runs(calls))
+    monkeypatch.setattr(sens, "_plan", lambda n, seed, band, kw: ("plan", seed))
+    oat = one_at_a_time(["tactile_gain", "resist"], 12, seed=3, n_seeds=4)
+    (studies,) = calls  # every seed's baseline and variations in one sweep
+    assert len(studies) == 4 * 5
+    assert oat.seeds == (3, 4, 5, 6)
+    for s in oat.seeds:  # common random numbers: every variation flies its seed's plan
+        mine = [x for x in studies if x.seed == s]
+        assert len(mine) == 5 and {x.plan for x in mine} == {("plan", s)}
+        assert sorted(str(x.overrides) for x in mine) == sorted(
+            ["{}", "{'tactile_gain': 0.0}", "{'tactile_gain': 3.0}", "{'resist': 0.0}", "{'resist': 1.0}"])
+    con = oat.contrasts()
+    assert len(con) == 4 * len(sens.TESTS) and (con["n_seeds"] == 4).all()
+    # the paired difference by hand: t at the variation minus t at the baseline, seed by seed
+    test = "H1: collision_events VSC < NA"
+    base = oat.baseline[oat.baseline["test"] == test].set_index("seed")["t"]
+    low = oat.table[(oat.table["param"] == "tactile_gain") & (oat.table["level"] == "low")
+                    & (oat.table["test"] == test)].set_index("seed")["t"]
+    d = (low - base).to_numpy()
+    row = con[(con["param"] == "tactile_gain") & (con["level"] == "low") & (con["test"] == test)].iloc[0]
+    assert row["diff_t"] == pytest.approx(d.mean())
+    from scipy import stats
+
+    ref = stats.ttest_1samp(d, 0.0)
+    assert row["t_paired"] == pytest.approx(ref.statistic) and row["p_paired"] == pytest.approx(ref.pvalue)
+    assert row["ci_low"] < row["diff_t"] < row["ci_high"] < 0
+    assert row["holds_base"] == 4 and row["holds_varied"] == 0
     summ = oat.summary()
-    row = summ[(summ["param"] == "tactile_gain") & (summ["hypothesis"] == "H1")].iloc[0]
-    assert (row["baseline"], row["low"], row["high"]) == ("holds", "not significant", "holds")
-    assert row["low_value"] == ASSUMED["tactile_gain"][0] == 0.0
+    r = summ[(summ["param"] == "tactile_gain") & (summ["hypothesis"] == "H1")].iloc[0]
+    assert (r["baseline_holds"], r["low_holds"], r["high_holds"], r["n_seeds"]) == (4, 0, 4, 4)
     assert oat.depends_on()["H1"] == ["tactile_gain"]
-    assert oat.depends_on()["H2"] == []
+    assert "resist" not in oat.depends_on()["H1"]
     text = oat.text()
-    assert "tactile_gain (not significant at 0, holds at 3)" in text
-    assert "H2 (more collisions flying right and upward than forward) holds" in text
+    assert "4 seeds (3 to 6)" in text and "tactile_gain = 0:" in text and "common random numbers" in text
     written = write_sensitivity_report(oat, tmp_path)
     assert written["figure"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = written["markdown"].read_text()
-    assert "tactile_gain" in md and "not people" in md
-    assert len(pd.read_csv(written["csv"])) == 4 * len(sens.TESTS)
+    assert "tactile_gain" in md and "not people" in md and "dz =" in md
+    csv = pd.read_csv(written["csv"])
+    assert {"param", "level", "test", "diff_t", "ci_low", "ci_high", "t_paired", "n_seeds"} <= set(csv)
+    assert len(pd.read_csv(tmp_path / "sensitivity_seeds.csv")) == 4 * 4 * len(sens.TESTS)
     with pytest.raises(ValueError, match="not an assumed operator parameter"):
         one_at_a_time(["visual_rt"])
+    with pytest.raises(ValueError, match="seeds"):
+        one_at_a_time(["resist"], n_seeds=0)
+
+
+def test_crn_flights_of_a_variation_are_the_baselines_with_one_parameter_changed(monkeypatch):
+    """The flight jobs themselves: same plan, maps, operator and trial seeds; only the override differs."""
+    from aerohaptix.study import sweep
+
+    seen = []
+    real = sweep.run_jobs
+
+    def capture(fn, jobs, **kw):
+        if fn is sens._fly_tagged:
+            seen.extend(jobs)
+            return [(j["study"], {k: j[k] for k in ("participant", "index")}) for j in jobs]
+        return real(fn, jobs, **kw)
+
+    monkeypatch.setattr(sweep, "run_jobs", capture)
+    monkeypatch.setattr(sens, "hypothesis_tests", lambda tr: _tests_stub())
+    sens.one_at_a_time(["resist"], 3, seed=40, n_seeds=2, quick=True, max_time=5.0)
+    key = ("participant", "index", "condition", "direction", "map_seed", "operator_seed", "trial_seed",
+           "tunnel_length", "max_time", "preset")
+    by_study: dict[int, list] = {}
+    for j in seen:
+        by_study.setdefault(j["study"], []).append(j)
+    assert len(by_study) == 2 * 3 and all(len(v) == 27 for v in by_study.values())
+    for first in (0, 3):  # each seed's baseline, then its low and high variation
+        base = [tuple(j[k] for k in key) for j in by_study[first]]
+        assert all(j["operator_overrides"] == {} for j in by_study[first])
+        for k, v in ((first + 1, 0.0), (first + 2, 1.0)):
+            assert [tuple(j[x] for x in key) for j in by_study[k]] == base
+            assert all(j["operator_overrides"] == {"resist": v} for j in by_study[k])
+    assert {j["trial_seed"] for j in by_study[0]}.isdisjoint({j["trial_seed"] for j in by_study[3]})
+
+
+def _tests_stub():
+    return pd.DataFrame([{"test": sens._test_label(t), "hypothesis": t[0], "metric": t[1], "factor": t[2],
+                          "lower": t[3], "higher": t[4], "t": 1.0, "verdict": "not significant"}
+                         for t in sens.TESTS])
 
 
 def test_sobol_estimates_the_ishigami_indices():

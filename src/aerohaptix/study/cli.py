@@ -2,9 +2,11 @@
 
 * ``design`` - write the counterbalanced session plans (JSON);
 * ``simulate`` - fly a simulated study (progress bar), write the trials (CSV or Parquet);
-  ``--seeds N`` flies N studies and says in how many each hypothesis holds;
+  ``--seeds N`` flies N studies: effect sizes with intervals, and in how many each hypothesis holds;
 * ``sensitivity`` - vary each assumed operator parameter over its range (one at a
-  time, optionally Sobol), report per hypothesis, with a tornado figure;
+  time on the baseline's seeds, optionally Sobol), report per test, with a tornado figure;
+* ``power`` - simulated studies of several sizes: the power of each test, the N for
+  80 % power and the smallest detectable effect;
 * ``analyze`` - read a trials file (real or simulated), print the ANOVA and
   post-hoc tables, write the figure and summaries; optionally the questionnaires.
 
@@ -233,7 +235,7 @@ def sensitivity(
     seed: Annotated[int, seed_option("Seed of the baseline study (plan, maps, operators, trials).")] = 0,
     params: Annotated[str, typer.Option(help="Comma-separated assumed operator parameters (default: all).")] = "",
     global_n: Annotated[int, typer.Option("--global", help="Also Sobol indices with this many base samples (a power of two; N (k + 2) studies); 0 = off.")] = 0,
-    seeds: Annotated[int, typer.Option(help="Also fly the baseline with this many seeds.")] = 0,
+    seeds: Annotated[int, typer.Option(help="Seeds (seed, seed + 1, ...): the baseline and every variation on each (common random numbers).")] = 10,
     preset: Annotated[str, preset_option()] = "paper",
     workers: _WORKERS = 1,
     engine: _ENGINE = "process",
@@ -243,15 +245,9 @@ def sensitivity(
     quick: _QUICK = False,
     force: Annotated[bool, force_option()] = False,
 ) -> None:
-    """Vary each assumed operator parameter over its plausible range: do H1 and H2 still hold?"""
+    """Vary each assumed operator parameter over its plausible range, on the baseline's seeds: how far does each test's t move?"""
     refuse_overwrite(out, force)
-    from aerohaptix.study.sensitivity import (
-        ASSUMED,
-        one_at_a_time,
-        seed_robustness,
-        sobol,
-        write_sensitivity_report,
-    )
+    from aerohaptix.study.sensitivity import ASSUMED, one_at_a_time, sobol, write_sensitivity_report
 
     names = list(_split(params)) or list(ASSUMED)
     for p in names:
@@ -259,12 +255,12 @@ def sensitivity(
             raise _bad(f"--params: {p!r} is not an assumed operator parameter (known: {', '.join(ASSUMED)})")
     if global_n and (global_n < 2 or global_n & (global_n - 1)):
         raise _bad(f"--global: expected 0 or a power of two >= 2 base samples, got {global_n}")
-    if seeds < 0:
-        raise _bad(f"--seeds: expected an integer >= 0, got {seeds}")
+    if seeds < 1:
+        raise _bad(f"--seeds: expected an integer >= 1, got {seeds}")
     _engine(engine, workers, address)
     dband = _band(band, quick)
     k = len(names)
-    total = participants * 9 * (1 + 2 * k + global_n * (k + 2) + seeds)
+    total = participants * 9 * ((1 + 2 * k) * seeds + global_n * (k + 2))
     common = {"preset": preset, "band": dband, "quick": quick, "max_time": max_time, "engine": engine,
               "workers": workers, "address": address}
     with _progress_bar() as bar:
@@ -275,20 +271,74 @@ def sensitivity(
             bar.update(task, completed=offset[0] + done)
 
         try:
-            oat = one_at_a_time(names, participants, seed=seed, progress=prog, **common)
-            offset[0] += participants * 9 * (1 + 2 * k)
+            oat = one_at_a_time(names, participants, seed=seed, n_seeds=seeds, progress=prog, **common)
+            offset[0] += participants * 9 * (1 + 2 * k) * seeds
             sob = sobol(global_n, names, participants, seed=seed, progress=prog, **common) if global_n else None
-            offset[0] += participants * 9 * global_n * (k + 2)
-            sr = seed_robustness(seeds, participants, seed=seed, progress=prog, **common) if seeds else None
         except ValueError as exc:
             raise _bad(str(exc)) from None
-    written = write_sensitivity_report(oat, out, sobol_result=sob, seeds=sr)
+    written = write_sensitivity_report(oat, out, sobol_result=sob)
     typer.echo(oat.text())
     typer.echo(oat.summary().to_string(index=False))
     if sob is not None:
         typer.echo(sob.indices.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
-    if sr is not None:
-        typer.echo(sr.text())
+    typer.echo(f"report: {written['markdown']}  figure: {written['figure']}")
+    typer.echo("Simulated operators are a documented model, not people: not a prediction of a real study.")
+
+
+def _sizes(value: str) -> tuple[int, ...]:
+    try:
+        out = tuple(int(x) for x in _split(value))
+    except ValueError:
+        raise _bad(f"--participants: expected comma-separated whole numbers, got {value!r}") from None
+    if not out or any(n < 3 for n in out) or len(set(out)) != len(out):
+        raise _bad(f"--participants: expected distinct study sizes >= 3 (an RM-ANOVA needs 3), got {value!r}")
+    return tuple(sorted(out))
+
+
+@app.command("power")
+def power(
+    out: Annotated[Path, out_option("Directory for power.csv, power.md, power.svg (and power_summary.csv, power_studies.csv).")] = Path("power"),
+    participants: Annotated[str, typer.Option("--participants", "-n", help="Comma-separated study sizes; the largest is the pool flown per seed.")] = "6,12,18,24,36,48",
+    seed: Annotated[int, seed_option("First seed (seed, seed + 1, ...): one pool of participants per seed.")] = 0,
+    seeds: Annotated[int, typer.Option(help="Simulated studies per study size (one pool per seed).")] = 100,
+    alpha: Annotated[float, typer.Option(min=0.0001, max=0.5, help="Significance level of each test.")] = 0.05,
+    preset: Annotated[str, preset_option()] = "paper",
+    workers: _WORKERS = 1,
+    engine: _ENGINE = "process",
+    address: _ADDRESS = None,
+    band: _BAND = "default",
+    max_time: _MAX_TIME = 120.0,
+    quick: _QUICK = False,
+    force: Annotated[bool, force_option()] = False,
+    as_json: Annotated[bool, json_option("the power table and the N for 80 % power")] = False,
+) -> None:
+    """Power of each hypothesis test against the number of participants, from simulated studies (a model, not people)."""
+    from aerohaptix.study.power import power_analysis, write_power_report
+
+    ns = _sizes(participants)
+    if seeds < 1:
+        raise _bad(f"--seeds: expected an integer >= 1, got {seeds}")
+    refuse_overwrite([out / "power.csv", out / "power.md", out / "power.svg"], force)
+    _engine(engine, workers, address)
+    dband = _band(band, quick)
+    with _progress_bar() as bar:
+        task = bar.add_task("flying", total=seeds * max(ns) * 9)
+        try:
+            res = power_analysis(ns, seeds, seed=seed, preset=preset, band=dband, quick=quick, max_time=max_time,
+                                 alpha=alpha, engine=engine, workers=workers, address=address,
+                                 progress=lambda done, total: bar.update(task, completed=done, total=total))
+        except ValueError as exc:
+            raise _bad(str(exc)) from None
+    written = write_power_report(res, out)
+    if as_json:
+        def records(df):  # NaN (e.g. "not reached") as null: valid JSON
+            return df.astype(object).where(df.notna(), None).to_dict(orient="records")
+
+        print_json({"power": records(res.table()), "summary": records(res.summary()),
+                    "written": {k: str(v) for k, v in written.items()},
+                    "note": "simulated operators are a documented model, not people"})
+        return
+    typer.echo(res.text())
     typer.echo(f"report: {written['markdown']}  figure: {written['figure']}")
     typer.echo("Simulated operators are a documented model, not people: not a prediction of a real study.")
 

@@ -95,7 +95,10 @@ def _test_label(t: tuple[str, str, str, str, str]) -> str:
 def hypothesis_tests(trials: pd.DataFrame, *, alpha: float = 0.05, correction: str = "auto") -> pd.DataFrame:
     """One row per test of :data:`TESTS`: means, difference, t, Bonferroni p, the ANOVA's p and the verdict.
 
-    ``t`` is signed so that a positive value is the predicted direction.  A test
+    ``t`` is signed so that a positive value is the predicted direction; so is
+    ``dz`` (Cohen's dz of the participants' paired differences of marginal means,
+    t / sqrt(n)); ``sd_diff`` is the SD of those differences and ``np2`` the
+    partial eta squared of the factor's main effect in the RM-ANOVA.  A test
     that cannot run (a metric missing, a cell without variance) is ``untestable``
     with the reason in ``note``.
     """
@@ -113,7 +116,8 @@ def hypothesis_tests(trials: pd.DataFrame, *, alpha: float = 0.05, correction: s
                 raise ValueError(f"no column {metric!r}")
             if metric not in anovas:
                 anovas[metric] = rm_anova(trials, metric, ("condition", "direction"), correction=correction)
-            p_main = anovas[metric].effect(factor).p
+            main = anovas[metric].effect(factor)
+            p_main = main.p
             pw = pairwise_main(trials, metric, factor, other=other)
             r = pw[((pw["a"] == lo) & (pw["b"] == hi)) | ((pw["a"] == hi) & (pw["b"] == lo))]
             if not len(r):
@@ -132,11 +136,15 @@ def hypothesis_tests(trials: pd.DataFrame, *, alpha: float = 0.05, correction: s
                 verdict = "reversed"
             else:
                 verdict = "not significant"
+            n = int(r["df"]) + 1
             row.update(mean_lower=mean_lo, mean_higher=mean_hi, diff=mean_hi - mean_lo, t=tval,
-                       p_bonf=p_b, p_main=float(p_main), verdict=verdict, note="")
+                       p_bonf=p_b, p_main=float(p_main), verdict=verdict, note="",
+                       participants=n, sd_diff=float(r["se"]) * math.sqrt(n), dz=tval / math.sqrt(n),
+                       np2=float(main.np2))
         except (ValueError, KeyError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
             row.update(mean_lower=np.nan, mean_higher=np.nan, diff=np.nan, t=np.nan, p_bonf=np.nan,
-                       p_main=np.nan, verdict="untestable", note=str(exc)[:120])
+                       p_main=np.nan, verdict="untestable", note=str(exc)[:120],
+                       participants=0, sd_diff=np.nan, dz=np.nan, np2=np.nan)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -248,6 +256,10 @@ class SeedResult:
                          + (f" ({extra})" if extra else "") + ".")
         per_test = self.tests.groupby("test", sort=False)["verdict"].apply(lambda v: int((v == "holds").sum()))
         lines.append("Per test: " + "; ".join(f"{t}: {k}/{n}" for t, k in per_test.items()) + ".")
+        if "dz" in self.tests:
+            from aerohaptix.study.robustness import effect_table, effect_text
+
+            lines.append("Effect sizes:\n" + effect_text(effect_table(self.tests)))
         return "\n".join(lines)
 
 
@@ -270,10 +282,7 @@ def seed_robustness(
         raise ValueError(f"seeds: expected an integer >= 1, got {n_seeds!r}")
     kw = _study_kw(quick, max_time)
     seeds = tuple(int(seed) + i for i in range(n_seeds))
-    from aerohaptix.study.sweep import run_jobs
-
-    plans = run_jobs(_plan_job, [{"n": n_participants, "seed": s, "band": band, "kw": kw} for s in seeds],
-                     engine=engine, workers=workers, address=address)
+    plans = _seed_plans(n_participants, seeds, band, kw, engine=engine, workers=workers, address=address)
     studies = [_Study(s, {}, p) for s, p in zip(seeds, plans, strict=True)]
     trials = _run_studies(studies, preset=preset, study_kw=kw, engine=engine, workers=workers, address=address,
                           progress=progress)
@@ -298,55 +307,124 @@ def _check_params(params: Sequence[str] | None) -> list[str]:
 
 @dataclass
 class OATResult:
-    """One-at-a-time: each test's t and verdict at the baseline and at each parameter's low and high value."""
+    """One-at-a-time over seeds: each test at the baseline and at each parameter's low and high value.
 
-    table: pd.DataFrame  # param, level, value, test, hypothesis, t, p_bonf, verdict, ...
-    baseline: pd.DataFrame  # the tests of the baseline study (every parameter drawn as usual)
+    Every variation is flown on the same seeds as the baseline (common random
+    numbers: the same plans, maps, operators' other parameters and trial seeds),
+    so the per-seed difference of a test's t isolates the parameter.
+    """
+
+    table: pd.DataFrame  # param, level, value, seed, test, hypothesis, t, dz, p_bonf, verdict, ...
+    baseline: pd.DataFrame  # seed, test, ...: the baseline study of every seed (every parameter drawn as usual)
     n_participants: int
     seed: int
+    seeds: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.seeds:
+            self.seeds = (int(self.seed),)
+        for df in (self.table, self.baseline):
+            if "seed" not in df:
+                df.insert(0, "seed", int(self.seed))
+
+    def contrasts(self, *, confidence: float = 0.95) -> pd.DataFrame:
+        """Per parameter, level and test: the paired difference over seeds of the test's t (varied - baseline).
+
+        ``diff_t`` with its Student-t interval ``ci_low``..``ci_high`` over seeds,
+        ``t_paired`` and ``p_paired`` (the paired t-test of that difference over
+        seeds), the mean t at the baseline and varied, and in how many seeds the
+        test holds at each.
+        """
+        from aerohaptix.study.effects import paired_contrast
+
+        base = self.baseline.set_index(["seed", "test"])
+        rows = []
+        for (p, level, v, test), g in self.table.groupby(["param", "level", "value", "test"], sort=False):
+            b = base.loc[[(s, test) for s in g["seed"]]]
+            c = paired_contrast(g["t"].to_numpy(float), b["t"].to_numpy(float), confidence=confidence)
+            rows.append({"param": p, "level": level, "value": float(v), "test": test, "n_seeds": len(g),
+                         "t_base": float(np.nanmean(b["t"])) if b["t"].notna().any() else np.nan,
+                         "t_varied": float(np.nanmean(g["t"])) if g["t"].notna().any() else np.nan,
+                         "diff_t": c.mean_diff, "ci_low": c.ci_low, "ci_high": c.ci_high,
+                         "t_paired": c.t, "p_paired": c.p,
+                         "holds_base": int((b["verdict"] == "holds").sum()),
+                         "holds_varied": int((g["verdict"] == "holds").sum())})
+        return pd.DataFrame(rows)
+
+    def _holds(self, tests: pd.DataFrame, h: str) -> int:
+        """Seeds in which hypothesis ``h`` holds (all its tests hold)."""
+        return sum(hypothesis_verdicts(g).get(h) == "holds" for _, g in tests.groupby("seed"))
 
     def summary(self) -> pd.DataFrame:
-        """Per parameter and hypothesis: the verdict at the low and high end (and the baseline)."""
+        """Per parameter and hypothesis: in how many seeds it holds at the baseline, the low and the high end."""
         rows = []
-        base = hypothesis_verdicts(self.baseline)
+        n = len(self.seeds)
         for p, sub in self.table.groupby("param", sort=False):
             for h in HYPOTHESES:
-                r = {"param": p, "hypothesis": h, "baseline": base.get(h, "")}
+                r: dict[str, Any] = {"param": p, "hypothesis": h, "n_seeds": n,
+                                     "baseline_holds": self._holds(self.baseline, h)}
                 for level in ("low", "high"):
-                    s = sub[(sub["level"] == level)]
+                    s = sub[sub["level"] == level]
                     if len(s):
                         r[f"{level}_value"] = float(s["value"].iloc[0])
-                        r[level] = hypothesis_verdicts(s).get(h, "")
+                        r[f"{level}_holds"] = self._holds(s, h)
                 rows.append(r)
         return pd.DataFrame(rows)
 
+    def moved(self) -> pd.DataFrame:
+        """The contrasts whose 95 % interval excludes 0 (with one seed: whose verdict differs from the baseline's)."""
+        c = self.contrasts()
+        if len(self.seeds) >= 2:
+            return c[(c["ci_low"] > 0) | (c["ci_high"] < 0)]
+        return c[c["holds_base"] != c["holds_varied"]]
+
     def depends_on(self) -> dict[str, list[str]]:
-        """Per hypothesis, the parameters at whose low or high end its verdict differs from the baseline's."""
+        """Per hypothesis, the parameters at whose low or high end one of its tests' t moves (:meth:`moved`)."""
+        m = self.moved()
+        hyp = dict(zip(self.table["test"], self.table["hypothesis"], strict=False))
         out: dict[str, list[str]] = {h: [] for h in HYPOTHESES}
-        for _, r in self.summary().iterrows():
-            if r.get("low", r["baseline"]) != r["baseline"] or r.get("high", r["baseline"]) != r["baseline"]:
-                out[r["hypothesis"]].append(str(r["param"]))
+        for _, r in m.iterrows():
+            h = hyp.get(r["test"])
+            if h in out and r["param"] not in out[h]:
+                out[h].append(str(r["param"]))
         return out
 
     def text(self) -> str:
-        """Plain sentences: the verdict at the baseline and which parameters change it."""
-        base = hypothesis_verdicts(self.baseline)
-        summ = self.summary()
-        lines = []
-        for h in HYPOTHESES:
-            dep = self.depends_on()[h]
-            line = f"{h} ({STATEMENTS[h]}) {base.get(h, '?')} at the baseline ({self.n_participants} participants, seed {self.seed})"
-            if not dep:
-                line += "; no assumed parameter changes that at either end of its range."
+        """Plain sentences: each test's t at the baseline over seeds, and the parameters that move it."""
+        from aerohaptix.study.effects import t_interval, wilson_interval
+
+        n = len(self.seeds)
+        moved = self.moved()
+        lines = [f"{n} seed{'s' if n != 1 else ''} ({self.seeds[0]}" + (f" to {self.seeds[-1]}" if n > 1 else "")
+                 + f"), {self.n_participants} participants, every variation on the baseline's seeds (common random "
+                 "numbers); intervals are 95 % Student-t over seeds, k of n with Wilson 95 %."]
+        for test, g in self.baseline.groupby("test", sort=False):
+            m, lo, hi = t_interval(g["t"].to_numpy(float))
+            k = int((g["verdict"] == "holds").sum())
+            wl, wh = wilson_interval(k, n)
+            line = (f"{test}: baseline t = {m:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else "")
+                    + f", holds in {k} of {n} [{wl:.2f}, {wh:.2f}]")
+            mv = moved[moved["test"] == test].sort_values("diff_t", key=abs, ascending=False)
+            if not len(mv):
+                line += "; no assumed parameter moves its t at either end of its range."
             else:
                 parts = []
-                for p in dep:
-                    r = summ[(summ["param"] == p) & (summ["hypothesis"] == h)].iloc[0]
-                    lo, hi = ASSUMED[p][0], ASSUMED[p][1]
-                    parts.append(f"{p} ({r['low']} at {lo:g}, {r['high']} at {hi:g})")
-                line += "; it changes with " + ", ".join(parts) + "."
+                for _, r in mv.iterrows():
+                    ci = f" [{r['ci_low']:+.2f}, {r['ci_high']:+.2f}]" if np.isfinite(r["ci_low"]) else ""
+                    parts.append(f"{r['param']} = {r['value']:g}: {r['diff_t']:+.2f}{ci} "
+                                 f"(holds {r['holds_varied']}/{n})")
+                line += "; t moved by " + ", ".join(parts) + "."
             lines.append(line)
         return "\n".join(lines)
+
+
+def _seed_plans(n_participants: int, seeds: Sequence[int], band: Any, kw: dict[str, Any], *, engine: str,
+                workers: int, address: str | None) -> list[Any]:
+    """The plan of each seed's study (maps drawn within the band), in parallel."""
+    from aerohaptix.study.sweep import run_jobs
+
+    return run_jobs(_plan_job, [{"n": n_participants, "seed": s, "band": band, "kw": kw} for s in seeds],
+                    engine=engine, workers=workers, address=address)
 
 
 def one_at_a_time(
@@ -354,6 +432,7 @@ def one_at_a_time(
     n_participants: int = 12,
     *,
     seed: int = 0,
+    n_seeds: int = 10,
     preset: str = "paper",
     band: Any = None,
     quick: bool = False,
@@ -363,33 +442,46 @@ def one_at_a_time(
     address: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> OATResult:
-    """Each assumed parameter fixed at the low and at the high end of its range, for every participant.
+    """Each assumed parameter fixed at the low and at the high end of its range, for every participant,
+    on each of ``n_seeds`` seeds (``seed``, ``seed + 1``, ...).
 
-    All studies share the plan, maps, operators' other parameters and trial
-    seeds of the baseline study (``seed``), so differences come from the
-    parameter alone.
+    Every variation of a seed shares that seed's baseline study's plan, maps,
+    operators' other parameters and trial seeds (common random numbers), so the
+    per-seed differences come from the parameter alone; :meth:`OATResult.contrasts`
+    tests them over seeds.
     """
     names = _check_params(params)
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
+        raise ValueError(f"seeds: expected an integer >= 1, got {n_seeds!r}")
     kw = _study_kw(quick, max_time)
-    plan = _plan(n_participants, seed, band, kw)
-    studies = [_Study(seed, {}, plan)]
-    keys = []
-    for p in names:
-        lo, hi, _ = ASSUMED[p]
-        for level, v in (("low", lo), ("high", hi)):
-            studies.append(_Study(seed, {p: float(v)}, plan))
-            keys.append((p, level, float(v)))
+    seeds = tuple(int(seed) + i for i in range(n_seeds))
+    plans = _seed_plans(n_participants, seeds, band, kw, engine=engine, workers=workers, address=address)
+    studies: list[_Study] = []
+    keys: list[tuple[str, str, float] | None] = []
+    for s, plan in zip(seeds, plans, strict=True):
+        studies.append(_Study(s, {}, plan))
+        keys.append(None)
+        for p in names:
+            lo, hi, _ = ASSUMED[p]
+            for level, v in (("low", lo), ("high", hi)):
+                studies.append(_Study(s, {p: float(v)}, plan))
+                keys.append((p, level, float(v)))
     trials = _run_studies(studies, preset=preset, study_kw=kw, engine=engine, workers=workers, address=address,
                           progress=progress)
-    baseline = hypothesis_tests(trials[0])
-    parts = []
-    for (p, level, v), tr in zip(keys, trials[1:], strict=True):
+    base_parts, parts = [], []
+    for key, st_, tr in zip(keys, studies, trials, strict=True):
         t = hypothesis_tests(tr)
+        t.insert(0, "seed", st_.seed)
+        if key is None:
+            base_parts.append(t)
+            continue
+        p, level, v = key
         t.insert(0, "value", v)
         t.insert(0, "level", level)
         t.insert(0, "param", p)
         parts.append(t)
-    return OATResult(pd.concat(parts, ignore_index=True), baseline, n_participants, int(seed))
+    return OATResult(pd.concat(parts, ignore_index=True), pd.concat(base_parts, ignore_index=True),
+                     n_participants, int(seed), seeds)
 
 
 @dataclass
@@ -474,8 +566,9 @@ def sobol(
 
 
 def tornado_figure(oat: OATResult, path: str | Path, *, alpha: float = 0.05) -> Path:
-    """One panel per test: each parameter's bar spans its t at the low and the high end; dashed lines
-    mark the t a Bonferroni-significant difference needs (positive = the predicted direction)."""
+    """One panel per test: each parameter's bars go from the baseline's mean t to the mean t at its low and
+    high end (over seeds), whiskers the 95 % interval of the paired difference; dashed lines mark the t a
+    Bonferroni-significant comparison needs (positive = the predicted direction)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -483,33 +576,38 @@ def tornado_figure(oat: OATResult, path: str | Path, *, alpha: float = 0.05) -> 
     from scipy import stats as st
 
     path = Path(path)
-    tests = list(dict.fromkeys(oat.table["test"]))
-    fig, axes = plt.subplots(1, len(tests), figsize=(3.6 * len(tests), 0.45 * len(ASSUMED) + 2.0), squeeze=False)
-    base = oat.baseline.set_index("test")
+    con = oat.contrasts()
+    tests = list(dict.fromkeys(con["test"]))
+    n_par = int(con["param"].nunique())
+    fig, axes = plt.subplots(1, len(tests), figsize=(3.6 * len(tests), 0.45 * n_par + 2.0), squeeze=False)
     crit = float(st.t.ppf(1 - alpha / 3 / 2, oat.n_participants - 1))  # Bonferroni over 3 pairs, two-sided
     for ax, test in zip(axes[0], tests, strict=True):
-        sub = oat.table[oat.table["test"] == test]
-        b = float(base.loc[test, "t"]) if test in base.index else np.nan
+        sub = con[con["test"] == test]
+        b = float(sub["t_base"].iloc[0])
         rows = []
         for p, s in sub.groupby("param", sort=False):
-            lo = s.loc[s["level"] == "low", "t"]
-            hi = s.loc[s["level"] == "high", "t"]
-            rows.append((p, float(lo.iloc[0]) if len(lo) else np.nan, float(hi.iloc[0]) if len(hi) else np.nan))
-        rows.sort(key=lambda r: abs(np.nan_to_num(r[2]) - np.nan_to_num(r[1])))
+            ends = {lv: s[s["level"] == lv].iloc[0] if (s["level"] == lv).any() else None for lv in ("low", "high")}
+            rows.append((p, ends["low"], ends["high"]))
+        rows.sort(key=lambda r: abs(np.nan_to_num(r[2]["diff_t"] if r[2] is not None else 0)
+                                    - np.nan_to_num(r[1]["diff_t"] if r[1] is not None else 0)))
         for i, (_p, lo, hi) in enumerate(rows):
-            ax.barh(i, hi - b if np.isfinite(hi) else 0, left=b, color="#d95f02", height=0.6,
-                    label="high end" if i == 0 else None)
-            ax.barh(i, lo - b if np.isfinite(lo) else 0, left=b, color="#1b9e77", height=0.6,
-                    label="low end" if i == 0 else None)
+            for r, color, label, dy in ((hi, "#d95f02", "high end", 0.17), (lo, "#1b9e77", "low end", -0.17)):
+                if r is None or not np.isfinite(r["diff_t"]):
+                    continue
+                ax.barh(i + dy, r["diff_t"], left=b, color=color, height=0.34, label=label if i == 0 else None)
+                if np.isfinite(r["ci_low"]):
+                    ax.errorbar(b + r["diff_t"], i + dy, xerr=[[r["diff_t"] - r["ci_low"]], [r["ci_high"] - r["diff_t"]]],
+                                color="k", lw=0.8, capsize=2)
         ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=8)
         ax.axvline(b, color="k", lw=1)
         for c in (crit, -crit):
             ax.axvline(c, color="grey", ls="--", lw=0.8)
         ax.set_title(test, fontsize=9)
-        ax.set_xlabel("t (positive: as predicted)", fontsize=8)
+        ax.set_xlabel("mean t over seeds (positive: as predicted)", fontsize=8)
     axes[0][0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"One at a time over each assumed parameter's range (baseline: black line; dashed: "
-                 f"Bonferroni p = {alpha:g}); simulated operators, not people", fontsize=9)
+    fig.suptitle(f"One at a time over each assumed parameter's range, {len(oat.seeds)} seeds with common random "
+                 f"numbers (baseline: black line; whiskers: 95 % interval of the paired difference; dashed: "
+                 f"Bonferroni p = {alpha:g}); simulated operators, not people", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -517,14 +615,9 @@ def tornado_figure(oat: OATResult, path: str | Path, *, alpha: float = 0.05) -> 
 
 
 def _md(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
-    cols = [str(c) for c in df.columns]
-    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in df.iterrows():
-        cells = []
-        for v in r:
-            cells.append(format(v, floatfmt) if isinstance(v, float) and math.isfinite(v) else str(v))
-        out.append("| " + " | ".join(cells) + " |")
-    return "\n".join(out)
+    from aerohaptix.study.robustness import _md as md
+
+    return md(df, floatfmt)
 
 
 _CAVEAT = ("Simulated operators are a documented model (docs/sim.md), not people. These numbers say what "
@@ -532,43 +625,44 @@ _CAVEAT = ("Simulated operators are a documented model (docs/sim.md), not people
 
 
 def write_seed_report(result: SeedResult, out: str | Path) -> dict[str, Path]:
-    """``robustness.md`` (plain statements and the table) and ``robustness.csv`` (every test of every seed)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    csv = out / "robustness.csv"
-    result.tests.to_csv(csv, index=False)
-    md = out / "robustness.md"
-    md.write_text("# Simulated study: how often each hypothesis holds over seeds\n\n" + result.text() + "\n\n"
-                  + _md(result.counts().reset_index().rename(columns={"index": "hypothesis"})) + "\n\n"
-                  + _CAVEAT + "\n")
-    return {"markdown": md, "csv": csv}
+    """``robustness.md`` and ``robustness.csv`` (effect sizes per test with intervals), beside
+    ``robustness_hypotheses.csv`` and ``robustness_seeds.csv`` (:mod:`aerohaptix.study.robustness`)."""
+    from aerohaptix.study.robustness import write_robustness_report
+
+    return write_robustness_report(result, out)
 
 
 def write_sensitivity_report(
-    oat: OATResult, out: str | Path, *, sobol_result: SobolResult | None = None, seeds: SeedResult | None = None
+    oat: OATResult, out: str | Path, *, sobol_result: SobolResult | None = None
 ) -> dict[str, Path]:
-    """``sensitivity.md`` (plain statements, tables), ``sensitivity.csv`` and ``tornado.png``."""
+    """``sensitivity.md`` (plain statements, tables), ``sensitivity.csv`` (the paired contrasts over seeds),
+    ``sensitivity_seeds.csv`` (every test of every varied study) and ``tornado.png``."""
+    from aerohaptix.study.robustness import effect_table, effect_text
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fig = tornado_figure(oat, out / "tornado.png")
     csv = out / "sensitivity.csv"
-    oat.table.to_csv(csv, index=False)
+    con = oat.contrasts()
+    con.to_csv(csv, index=False)
+    oat.table.to_csv(out / "sensitivity_seeds.csv", index=False)
+    base_eff = effect_table(oat.baseline)
     parts = ["# Simulated study: what the hypotheses hinge on\n", oat.text(), "",
-             "## One at a time (each parameter at the ends of its plausible range)\n",
-             _md(oat.summary()), "",
+             "## The baseline over seeds (effect sizes)\n", effect_text(base_eff), "",
+             "## Paired differences of t over seeds (varied - baseline; common random numbers)\n",
+             "`diff_t`: the mean over seeds of (t at the variation - t at the baseline) of the same seed, with its "
+             "95 % Student-t interval (`ci_low`, `ci_high`); `t_paired`, `p_paired`: the paired t-test of that "
+             "difference over seeds; `holds_*`: seeds in which the test holds.\n",
+             _md(con), "",
+             "## In how many seeds each hypothesis holds\n", _md(oat.summary()), "",
              "## Ranges\n",
              _md(pd.DataFrame([{"param": p, "low": lo, "high": hi, "why": why}
                                for p, (lo, hi, why) in ASSUMED.items()])), "",
-             "## t statistics (positive: the predicted direction)\n",
-             _md(oat.table.pivot_table(index=["param", "level", "value"], columns="test", values="t",
-                                       sort=False).reset_index()), "",
              "![tornado](tornado.png)", ""]
     if sobol_result is not None:
-        parts += [f"## Global (Sobol indices of t; {sobol_result.runs} studies, N = {sobol_result.n_base})\n",
-                  _md(sobol_result.indices), ""]
+        parts += [f"## Global (Sobol indices of t; {sobol_result.runs} studies, N = {sobol_result.n_base}, "
+                  f"seed {oat.seeds[0]})\n", _md(sobol_result.indices), ""]
         sobol_result.indices.to_csv(out / "sobol.csv", index=False)
-    if seeds is not None:
-        parts += ["## Over seeds\n", seeds.text(), ""]
     parts.append(_CAVEAT)
     md = out / "sensitivity.md"
     md.write_text("\n".join(parts) + "\n")
