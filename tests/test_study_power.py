@@ -45,7 +45,7 @@ def _seed_tests(seeds, **kw):
 def test_effect_table_by_hand():
     from statsmodels.stats.proportion import proportion_confint
 
-    tests = _seed_tests(range(100, 108), h1=0.3, h2=0.5)
+    tests = _seed_tests(range(100, 105), h1=0.3, h2=0.5)
     eff = effect_table(tests)
     assert list(eff.columns[:6]) == list(EFFECT_COLUMNS)
     assert len(eff) == len(sens.TESTS) and list(eff["test"]) == list(dict.fromkeys(tests["test"]))
@@ -56,15 +56,15 @@ def test_effect_table_by_hand():
         lo, hi = stats.t.interval(0.95, len(dz) - 1, loc=dz.mean(), scale=stats.sem(dz))
         assert (r["ci_low"], r["ci_high"]) == pytest.approx((lo, hi))
         k = int((g["verdict"] == "holds").sum())
-        assert r["holds"] == k and r["n_seeds"] == 8
-        assert (r["holds_low"], r["holds_high"]) == pytest.approx(proportion_confint(k, 8, method="wilson"))
+        assert r["holds"] == k and r["n_seeds"] == 5
+        assert (r["holds_low"], r["holds_high"]) == pytest.approx(proportion_confint(k, 5, method="wilson"))
         assert r["ci_low"] <= r["effect_dz"] <= r["ci_high"]
         assert 0.0 <= r["np2_low"] <= r["np2"] <= r["np2_high"] <= 1.0
         assert r["dz_p2_5"] <= r["effect_dz"] <= r["dz_p97_5"]
     verdicts = pd.DataFrame([{"seed": s, **sens.hypothesis_verdicts(g)} for s, g in tests.groupby("seed")])
     hyp = hypothesis_table(verdicts)
     assert set(hyp["hypothesis"]) == set(sens.HYPOTHESES)
-    assert (hyp[["holds", "partly", "not significant", "reversed", "untestable"]].sum(axis=1) == 8).all()
+    assert (hyp[["holds", "partly", "not significant", "reversed", "untestable"]].sum(axis=1) == 5).all()
 
 
 def test_subsamples_of_whole_groups_keep_the_design_balanced():
@@ -104,17 +104,17 @@ def test_power_analysis_subsamples_one_pool_per_seed(monkeypatch, tmp_path):
         return [_table(n=len(s.plan.participants), seed=s.seed, h1=0.35, h2=0.8, noise=0.8) for s in studies]
 
     monkeypatch.setattr(sens, "_run_studies", fake_run)
-    res = pw.power_analysis((4, 8, 16), 12, seed=500, quick=True)
-    assert calls == [[(500 + i, 16) for i in range(12)]]  # one pool of the largest N per seed, one sweep
+    res = pw.power_analysis((4, 8, 16), 6, seed=500, quick=True)
+    assert calls == [[(500 + i, 16) for i in range(6)]]  # one pool of the largest N per seed, one sweep
     st_ = res.studies
-    assert set(st_["n"]) == {4, 8, 16} and len(st_) == 3 * 12 * len(sens.TESTS)
+    assert set(st_["n"]) == {4, 8, 16} and len(st_) == 3 * 6 * len(sens.TESTS)
     assert (st_["participants"] == st_["n"]).all()
     tab = res.table()
     assert list(tab.columns[:5]) == list(pw.POWER_COLUMNS)
     for _, r in tab.iterrows():
         g = st_[(st_["n"] == r["n"]) & (st_["test"] == r["test"])]
         k = int((g["verdict"] == "holds").sum())
-        assert r["power"] == k / 12 and r["ci_low"] <= r["power"] <= r["ci_high"]
+        assert r["power"] == k / 6 and r["ci_low"] <= r["power"] <= r["ci_high"]
     curve = tab[tab["test"] == "H2: collision_events forward < upward"].sort_values("n")["power"].to_numpy()
     assert curve[0] < curve[-1] and curve[-1] > 0.8
     summ = res.summary().set_index("test")

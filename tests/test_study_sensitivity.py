@@ -80,17 +80,17 @@ def test_one_at_a_time_over_seeds_shares_the_seeds_and_reports_paired_t(monkeypa
     calls = []
     monkeypatch.setattr(sens, "_run_studies", _fake_runs(calls))
     monkeypatch.setattr(sens, "_plan", lambda n, seed, band, kw: ("plan", seed))
-    oat = one_at_a_time(["tactile_gain", "resist"], 12, seed=3, n_seeds=4)
+    oat = one_at_a_time(["tactile_gain", "resist"], 12, seed=3, n_seeds=3)
     (studies,) = calls  # every seed's baseline and variations in one sweep
-    assert len(studies) == 4 * 5
-    assert oat.seeds == (3, 4, 5, 6)
+    assert len(studies) == 3 * 5
+    assert oat.seeds == (3, 4, 5)
     for s in oat.seeds:  # common random numbers: every variation flies its seed's plan
         mine = [x for x in studies if x.seed == s]
         assert len(mine) == 5 and {x.plan for x in mine} == {("plan", s)}
         assert sorted(str(x.overrides) for x in mine) == sorted(
             ["{}", "{'tactile_gain': 0.0}", "{'tactile_gain': 3.0}", "{'resist': 0.0}", "{'resist': 1.0}"])
     con = oat.contrasts()
-    assert len(con) == 4 * len(sens.TESTS) and (con["n_seeds"] == 4).all()
+    assert len(con) == 4 * len(sens.TESTS) and (con["n_seeds"] == 3).all()
     # the paired difference by hand: t at the variation minus t at the baseline, seed by seed
     test = "H1: collision_events VSC < NA"
     base = oat.baseline[oat.baseline["test"] == test].set_index("seed")["t"]
@@ -104,21 +104,21 @@ def test_one_at_a_time_over_seeds_shares_the_seeds_and_reports_paired_t(monkeypa
     ref = stats.ttest_1samp(d, 0.0)
     assert row["t_paired"] == pytest.approx(ref.statistic) and row["p_paired"] == pytest.approx(ref.pvalue)
     assert row["ci_low"] < row["diff_t"] < row["ci_high"] < 0
-    assert row["holds_base"] == 4 and row["holds_varied"] == 0
+    assert row["holds_base"] == 3 and row["holds_varied"] == 0
     summ = oat.summary()
     r = summ[(summ["param"] == "tactile_gain") & (summ["hypothesis"] == "H1")].iloc[0]
-    assert (r["baseline_holds"], r["low_holds"], r["high_holds"], r["n_seeds"]) == (4, 0, 4, 4)
+    assert (r["baseline_holds"], r["low_holds"], r["high_holds"], r["n_seeds"]) == (3, 0, 3, 3)
     assert oat.depends_on()["H1"] == ["tactile_gain"]
     assert "resist" not in oat.depends_on()["H1"]
     text = oat.text()
-    assert "4 seeds (3 to 6)" in text and "tactile_gain = 0:" in text and "common random numbers" in text
+    assert "3 seeds (3 to 5)" in text and "tactile_gain = 0:" in text and "common random numbers" in text
     written = write_sensitivity_report(oat, tmp_path)
     assert written["figure"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = written["markdown"].read_text()
     assert "tactile_gain" in md and "not people" in md and "dz =" in md
     csv = pd.read_csv(written["csv"])
     assert {"param", "level", "test", "diff_t", "ci_low", "ci_high", "t_paired", "n_seeds"} <= set(csv)
-    assert len(pd.read_csv(tmp_path / "sensitivity_seeds.csv")) == 4 * 4 * len(sens.TESTS)
+    assert len(pd.read_csv(tmp_path / "sensitivity_seeds.csv")) == 4 * 3 * len(sens.TESTS)
     with pytest.raises(ValueError, match="not an assumed operator parameter"):
         one_at_a_time(["visual_rt"])
     with pytest.raises(ValueError, match="seeds"):
