@@ -93,7 +93,7 @@ def test_study_server_refuses_huge_tlx_values_naming_the_field(form_server, ment
         assert b" 200 " in status, reply
         return
     assert b" 400 " in status, reply[:200]
-    assert b"tlx_mental" in reply
+    assert b"tlx.mental" in reply  # the field, as the page highlights it
     assert _alive(s.port)
 
 

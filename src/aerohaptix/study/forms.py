@@ -74,7 +74,7 @@ class FormIncomplete(QuestionnaireError):
 
 
 def _valid_scale(v: Any, low: int, high: int, step: int) -> bool:
-    return (not isinstance(v, bool) and isinstance(v, int | float) and v == int(v) and low <= v <= high
+    return (not isinstance(v, bool) and isinstance(v, int | float) and low <= v <= high and v == int(v)
             and (int(v) - low) % step == 0)
 
 

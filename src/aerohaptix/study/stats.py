@@ -280,7 +280,8 @@ def rm_anova(
     if big > _RESCALE_ABOVE or big < 1.0 / _RESCALE_ABOVE:
         # sums of squares of 1e200 overflow (F = inf/inf = nan: "no variance" for a column that varies);
         # F, p and epsilon do not change when every value is divided by the same number
-        d = d.assign(**{dv: vals / big})
+        vals = vals / big
+        d = d.assign(**{dv: vals})
     import warnings
 
     try:

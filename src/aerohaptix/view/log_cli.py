@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from aerohaptix._cli import force_option, json_option, out_option, print_json
+
 __all__ = ["app"]
 
 app = typer.Typer(help="Flight logs: export to other tools.", no_args_is_help=True,
@@ -19,10 +21,11 @@ FORMATS = ("rerun",)
 def export(
     log: Annotated[Path, typer.Argument(help="Flight log (Parquet, or CSV with its .meta.json).")],
     to: Annotated[str, typer.Option("--to", help="Format: rerun (a Rerun .rrd recording).")] = "rerun",
-    out: Annotated[Path | None, typer.Option("--out", help="Output file (default: LOG with .rrd).")] = None,
+    out: Annotated[Path | None, out_option("Output file (default: LOG with .rrd).")] = None,
     scene: Annotated[Path | None, typer.Option("--scene", help="Scene file, for logs without one in their metadata.")] = None,
     layout: Annotated[str | None, typer.Option("--layout", help="Layout (built-in name or file), for logs without one.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
+    force: Annotated[bool, force_option()] = False,
+    as_json: Annotated[bool, json_option("the file written and its streams")] = False,
 ) -> None:
     """Write a flight log as a Rerun recording: scene, drone pose and path, commands, force, levels, events."""
     if to not in FORMATS:
@@ -32,5 +35,9 @@ def export(
 
     flight = load_flight(log, scene=scene, layout=layout)
     path = export_rerun(flight, out if out is not None else log.with_suffix(".rrd"), force=force)
-    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {len(rerun_streams(flight))} streams); "
+    streams = rerun_streams(flight)
+    if as_json:
+        print_json({"path": str(path), "bytes": path.stat().st_size, "streams": list(streams)})
+        return
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {len(streams)} streams); "
                f"open it with: rerun {path}")
