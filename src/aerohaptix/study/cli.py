@@ -310,7 +310,7 @@ def power(
     seed: Annotated[int, seed_option("First seed (seed, seed + 1, ...): one pool of participants per seed.")] = 0,
     seeds: Annotated[int, typer.Option(help="Simulated studies per study size (one pool per seed).")] = 100,
     alpha: Annotated[float, typer.Option(min=0.0001, max=0.5, help="Significance level of each test.")] = 0.05,
-    preset: Annotated[str, preset_option()] = "paper",
+    preset: Annotated[str, preset_option()] = "default",  # simulate.STUDY_PRESET
     workers: _WORKERS = 1,
     engine: _ENGINE = "process",
     address: _ADDRESS = None,

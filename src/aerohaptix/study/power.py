@@ -48,6 +48,7 @@ import pandas as pd
 
 from aerohaptix._durable import replace_text, replacing
 from aerohaptix.study.effects import min_detectable_dz, paired_power, wilson_interval
+from aerohaptix.study.simulate import STUDY_PRESET
 
 __all__ = ["DEFAULT_NS", "POWER_COLUMNS", "PowerResult", "power_analysis", "power_figure", "subsample_order",
            "write_power_report"]
@@ -172,7 +173,7 @@ def power_analysis(
     n_seeds: int = 100,
     *,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = STUDY_PRESET,
     band: Any = None,
     quick: bool = False,
     max_time: float | None = None,
