@@ -162,6 +162,7 @@ def run_trial(
     vp = vehicle or VehicleParams()
     cp = camera or CameraParams()
     pre = get_preset(preset)
+    vest_freq = int(pre.frequency)
     lay = layout
     if isinstance(lay, str):
         try:
@@ -199,7 +200,10 @@ def run_trial(
     index_of: dict[tuple[int, int], int] = {}
     if feedback == "vibration":
         virt = VirtualVest.from_layout(lay)
-        transport = VirtualTransport(virt, mode=vest_mode, clock=lambda: clock_t[0])
+        # issue 19's wire in the baseline too (the layout's protocol, the preset's frequency below), so both
+        # sides send the same writes and fly the same flights; the frame code itself is as it was
+        transport = VirtualTransport(virt, mode=vest_mode, clock=lambda: clock_t[0],
+                                     protocol=lay.profile.ble_protocol)
         vest = Vest(lay, transport, keepalive_hz=0.0, install_signal_handlers=False)
         vest.open()
         for k, a in enumerate(lay.actuators):
@@ -290,7 +294,7 @@ def run_trial(
             if lkey != last_key:
                 last_key = lkey
                 lev_changes.append((i, levels.copy()))
-                ncmd = len(vest.set(levels))
+                ncmd = len(vest.set(levels, freq=vest_freq))
             if ncmd:
                 rep = transport.last_report
                 fin = rep.finished_at
