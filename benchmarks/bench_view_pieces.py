@@ -16,6 +16,9 @@ Pieces (join with ``+``):
   (first-person camera), with ``scene`` (the forward tunnel of seed 0) and/or
   ``vest`` (the built-in layout on the body figure); ``only+KEY``: show only the
   scene's meshes named KEY (``floor``, ``walls``, ``rings``, ``obstacles``);
+* ``walls:OPACITY:SIDE:MATERIAL``: the tunnel's side walls and ceiling alone as one
+  merged mesh drawn with these options (e.g. ``walls:0.55:double:standard``, the
+  scene's; ``walls:none:front:toon3``), the camera of the minimal page;
 * ``dpr:X``: open the page with viser's ``?fixedDpr=X`` (the canvas's pixel ratio).
 
     python benchmarks/bench_view_pieces.py [--seconds 5] [--repeats 2] [CONFIG ...]
@@ -46,7 +49,7 @@ def _page(pieces: set[str]):
     """Start the page of one config; returns (url, close)."""
     from aerohaptix.sim import generate_scene
     from aerohaptix.vest import builtin_layout
-    from aerohaptix.view._draw import setup_lights
+    from aerohaptix.view._draw import _box_dims, box_mesh, merge_meshes, setup_lights
     from aerohaptix.view._server import start_server, stop_server
     from aerohaptix.view.live import FlightView, ViewFrame
 
@@ -61,6 +64,14 @@ def _page(pieces: set[str]):
     if "gui" in pieces:
         md = server.gui.add_markdown("waiting")
         server.gui.add_dropdown("camera", ("first-person", "chase"))
+    for p in pieces:
+        if p.startswith("walls:"):
+            _, opacity, side, material = p.split(":")
+            sides = [w for w in generate_scene("forward", 0).walls if not w.normal[2] > 0.5]
+            v, f = merge_meshes([box_mesh(w.point, np.asarray(_box_dims(w, 0.02)) / 2) for w in sides])
+            sc.add_mesh_simple("/walls", v, f, color=(150, 154, 168), side=side, material=material,
+                               opacity=None if opacity == "none" else float(opacity), flat_shading=True,
+                               cast_shadow=False, receive_shadow=False)
     view = None
     if "fv" in pieces:
         view = FlightView(server, generate_scene("forward", 0) if "scene" in pieces else None,

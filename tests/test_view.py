@@ -356,3 +356,19 @@ def test_static_replay_camera_sees_the_whole_path(direction) -> None:
     rays = (q - eye) / np.linalg.norm(q - eye, axis=1, keepdims=True)
     angle = np.degrees(np.arccos(np.clip(rays @ axis, -1, 1)))
     assert angle.max() < 25.0  # every point of the path inside the 50-degree view cone
+
+
+def test_scene_meshes_are_drawn_once_a_frame() -> None:
+    """Walls single-sided (closed boxes) and no shadows: the page's cost in software WebGL.
+
+    Translucent double-sided walls covered most of the canvas twice a frame (see
+    docs/view.md, ``benchmarks/bench_view_pieces.py``); a closed box shows each wall from
+    either side with its front faces alone.
+    """
+    with LiveView(generate_scene("forward", 0), layout=None, port=0) as view:
+        meshes = {k: h for k, h in view.view.scene_handles.items() if k != "rings"}
+        assert {"floor", "walls"} <= set(meshes)
+        for key, h in meshes.items():
+            assert h.side == "front", (key, h.side)
+            assert not h.cast_shadow and not h.receive_shadow, key
+        assert view.view.scene_handles["walls"].opacity < 1.0  # still see-through

@@ -190,8 +190,11 @@ def draw_scene(server: Any, scene: Any, *, prefix: str = "/scene", wall_opacity:
                                         ("walls", sides, (150, 154, 168), wall_opacity)):
         if walls:
             v, f = merge_meshes([box_mesh(w.point, np.asarray(_box_dims(w, 0.02)) / 2) for w in walls])
+            # closed boxes with outward faces: front faces alone show each wall from either
+            # side. Translucent and double-sided, the walls (most of the canvas from inside
+            # the tunnel) were drawn twice, the page's largest cost in software WebGL.
             handles[key] = sc.add_mesh_simple(f"{prefix}/{key}", v, f, color=color, opacity=opacity,
-                                              side="double" if opacity else "front",
+                                              side="front",
                                               flat_shading=True, cast_shadow=False,
                                               receive_shadow=False)
     t = scene.tunnel
