@@ -14,23 +14,14 @@ from aerohaptix.study import sensitivity as sens
 from aerohaptix.study.cli import app
 from aerohaptix.study.design import make_plan
 from aerohaptix.study.robustness import EFFECT_COLUMNS, effect_table, hypothesis_table
+from test_study_sensitivity import _table as _sens_table
 
 runner = CliRunner()
 
 
 def _table(n=12, seed=0, h1=1.0, h2=1.0, noise=0.6):
-    rng = np.random.default_rng(seed)
-    rows = []
-    for p in range(1, n + 1):
-        base = rng.normal(3, 0.5)
-        for c in ("NA", "FSC", "VSC"):
-            for d in ("forward", "right", "upward"):
-                eff = base + (h1 if c == "NA" else 0.0) + (h2 if d != "forward" else 0.0)
-                dis = 2.0 + (h1 if c == "NA" else 0.0) + rng.normal(0, noise)
-                rows.append({"participant": p, "condition": c, "direction": d,
-                             "collision_events": eff + rng.normal(0, noise),
-                             "input_disagreement": dis, "input_disagreement_median": dis * 0.8})
-    return pd.DataFrame(rows)
+    """The sensitivity tests' synthetic trials table (VSC-NA effect h1, forward-other h2), noisier by default."""
+    return _sens_table(n=n, seed=seed, h1=h1, h2=h2, noise=noise)
 
 
 def _seed_tests(seeds, **kw):
