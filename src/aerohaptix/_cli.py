@@ -291,6 +291,19 @@ def progress(*, console: Any = None, disable: bool = False, transient: bool = Fa
     )
 
 
+def _check_vest_options(kind: str, layout: Any, port: str | None, serial_mode: str, chain: int,
+                        ble_protocol: str | None) -> None:
+    """The shared vest options checked before anything is opened (errors name the option)."""
+    check_choice("--transport", kind, TRANSPORTS)
+    check_choice("--serial-mode", serial_mode, SERIAL_MODES)
+    if ble_protocol is not None:
+        resolve_ble_protocol(layout, ble_protocol)
+    if kind == "serial":
+        if not port:
+            raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
+        check_serial_chain(layout, serial_mode, chain)
+
+
 def open_transport(
     kind: str,
     layout: Any,
@@ -311,16 +324,9 @@ def open_transport(
     """
     from aerohaptix.vest.opening import check_board, select_profile, vest_transport
 
-    check_choice("--transport", kind, TRANSPORTS)
-    check_choice("--serial-mode", serial_mode, SERIAL_MODES)
-    if ble_protocol is not None:
-        resolve_ble_protocol(layout, ble_protocol)
+    _check_vest_options(kind, layout, port, serial_mode, chain, ble_protocol)
     profile = select_profile(layout, ble_protocol, kind)
     check_board(layout, profile)
-    if kind == "serial" and not port:
-        raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
-    if kind == "serial":
-        check_serial_chain(layout, serial_mode, chain)
     return vest_transport(kind, layout, profile, port=port, ble_name=ble_name, ble_address=ble_address,
                           serial_mode=serial_mode, chain=chain, clock=clock)
 
@@ -342,14 +348,7 @@ def open_vest(
     """:func:`aerohaptix.vest.opening.open_vest` with the shared options checked (errors name the option)."""
     from aerohaptix.vest.opening import open_vest as _open
 
-    check_choice("--transport", kind, TRANSPORTS)
-    check_choice("--serial-mode", serial_mode, SERIAL_MODES)
-    if ble_protocol is not None:
-        resolve_ble_protocol(layout, ble_protocol)
-    if kind == "serial" and not port:
-        raise OptionError("--port", "--transport serial needs --port (e.g. /dev/ttyUSB0)")
-    if kind == "serial":
-        check_serial_chain(layout, serial_mode, chain)
+    _check_vest_options(kind, layout, port, serial_mode, chain, ble_protocol)
     return _open(layout, kind, port=port, ble_name=ble_name, ble_address=ble_address, serial_mode=serial_mode,
                  chain=chain, ble_protocol=ble_protocol, wire_log=wire_log, json_batch=json_batch, **options)
 
